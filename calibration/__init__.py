@@ -1,0 +1,1 @@
+"""Calibration: NV/ODMR model, NV orientation fit, Hall-based fit of the twin."""

@@ -1,0 +1,3 @@
+from magtwin.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,158 @@
+"""The ``magtwin`` command. mT, mm and degrees here; SI inside.
+
+Every user error ends as one line on stderr (``magtwin: error: ...``) and exit status 2; no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Sequence
+
+import numpy as np
+
+from twin.config import load_tool
+from twin.errors import MagtwinError
+from twin.setup import SensorPose, Setup
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not usage + message
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _setup_options() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("setup (scene, tool, sensor)")
+    g.add_argument("--scene", default="free", help="built-in scene name or path to a scene .xml (default: free)")
+    g.add_argument("--tool", metavar="FILE.toml", help="magnet tool description (default: assets/tools/default.toml)")
+    g.add_argument("--grade", help="magnet grade, e.g. N42, N52 (overrides the tool file)")
+    g.add_argument("--polarization-T", type=float, help="magnet polarization in tesla (instead of a grade)")
+    g.add_argument("--magnet-count", type=int, help="number of stacked magnets")
+    g.add_argument("--magnet-diameter-mm", type=float)
+    g.add_argument("--magnet-length-mm", type=float)
+    g.add_argument("--hole", choices=["none", "radial", "axial"])
+    g.add_argument("--hole-diameter-mm", type=float)
+    g.add_argument("--polarity", choices=["toward", "away"], help="north face toward or away from the sensor")
+    g.add_argument("--sensor-mm", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                   help="sensor position in the world frame, mm (default 300 0 120)")
+    g.add_argument("--sensor-rpy-deg", nargs=3, type=float, metavar=("ROLL", "PITCH", "YAW"),
+                   help="sensor axes relative to the world, deg (default 0 0 0)")
+    g.add_argument("--background-mT", nargs=3, type=float, metavar=("BX", "BY", "BZ"),
+                   help="constant background field, world frame, mT (default 0 0 0)")
+    g.add_argument("--margin-mm", type=float, default=5.0, help="collision safety margin (default 5)")
+    return p
+
+
+def setup_from_args(args: argparse.Namespace) -> Setup:
+    magnet = {"grade": args.grade, "polarization_T": args.polarization_T, "count": args.magnet_count,
+              "diameter_mm": args.magnet_diameter_mm, "length_mm": args.magnet_length_mm, "hole": args.hole,
+              "hole_diameter_mm": args.hole_diameter_mm, "polarity": args.polarity}
+    if args.polarization_T is not None and args.grade is None:
+        magnet["grade"] = None
+    tool = load_tool(args.tool, overrides={"magnet": magnet})
+    sensor = SensorPose(
+        position_m=tuple(np.array(args.sensor_mm) * 1e-3) if args.sensor_mm else SensorPose().position_m,
+        rpy_rad=tuple(np.radians(args.sensor_rpy_deg)) if args.sensor_rpy_deg else (0.0, 0.0, 0.0),
+    )
+    background = tuple(np.array(args.background_mT) * 1e-3) if args.background_mT else (0.0, 0.0, 0.0)
+    return Setup(scene=args.scene, tool=tool, sensor=sensor, background_T=background,
+                 margin_m=args.margin_mm * 1e-3)
+
+
+def _rounded(x, digits=6):
+    return np.round(np.asarray(x, float), digits).tolist()
+
+
+def cmd_info(args) -> int:
+    from twin.twin import Twin
+
+    twin = Twin(setup_from_args(args))
+    setup, tool = twin.setup, twin.setup.tool
+    info = {
+        "scene": str(setup.scene),
+        "joints": [{"name": n, "lower_deg": round(float(np.degrees(lo)), 3), "upper_deg": round(float(np.degrees(hi)), 3)}
+                   for n, (lo, hi) in zip(twin.joint_names, twin.joint_range)],
+        "tool": {
+            "mass_kg": round(tool.mass_kg, 6), "magnets_mass_kg": round(tool.magnets_mass_kg, 6),
+            "holder_mass_kg": round(tool.holder.mass_kg, 6), "payload_kg": 0.3,
+            "magnet_moment_Am2": round(tool.moment_Am2, 6), "magnet_count": tool.count,
+            "magnet_diameter_mm": tool.magnet.diameter_m * 1e3, "magnet_length_mm": tool.magnet.length_m * 1e3,
+            "grade": tool.magnet.grade, "polarization_T": tool.magnet.polarization_T, "hole": tool.magnet.hole,
+            "hole_diameter_mm": tool.magnet.hole_diameter_m * 1e3 if tool.magnet.hole != "none" else None,
+            "polarity": tool.polarity, "magnet_offset_mm": round(tool.magnet_offset_m * 1e3, 3),
+        },
+        "sensor": {"position_m": _rounded(twin.sensor_pos), "rpy_deg": _rounded(np.degrees(setup.sensor.rpy_rad), 4)},
+        "margin_mm": setup.margin_m * 1e3,
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"scene {info['scene']}; sensor at {info['sensor']['position_m']} m, rpy {info['sensor']['rpy_deg']} deg")
+    for j in info["joints"]:
+        print(f"  {j['name']}: [{j['lower_deg']:8.2f}, {j['upper_deg']:8.2f}] deg")
+    t = info["tool"]
+    print(f"tool: {t['magnet_count']} x {tool.magnet.grade or f'{tool.magnet.polarization_T} T'} magnet "
+          f"D{t['magnet_diameter_mm']:g} x {t['magnet_length_mm']:g} mm, hole {t['hole']}; "
+          f"mass {t['mass_kg'] * 1e3:.1f} g of {t['payload_kg'] * 1e3:.0f} g payload; moment {t['magnet_moment_Am2']:.3f} A m^2")
+    return 0
+
+
+def cmd_field(args) -> int:
+    from twin.twin import Twin
+
+    twin = Twin(setup_from_args(args))
+    q = np.array(args.joints, float)
+    q = q if args.rad else np.radians(q)
+    s = twin.state(twin.validate_joints(q), model=args.model)
+    out = {
+        "joints_deg": _rounded(np.degrees(s.q), 4),
+        "B_sensor_mT": _rounded(s.B_sensor * 1e3),
+        "B_world_mT": _rounded(s.B_world * 1e3),
+        "B_magnitude_mT": round(float(np.linalg.norm(s.B_sensor) * 1e3), 6),
+        "magnet_position_m": _rounded(s.magnet_pos),
+        "magnet_axis_world": _rounded(s.magnet_axis),
+        "distance_m": round(float(s.distance_m), 6),
+        "field_model": args.model,
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    bs, bw = out["B_sensor_mT"], out["B_world_mT"]
+    print(f"B at the sensor, sensor frame: ({bs[0]:.4f}, {bs[1]:.4f}, {bs[2]:.4f}) mT, |B| = {out['B_magnitude_mT']:.4f} mT")
+    print(f"B at the sensor, world frame:  ({bw[0]:.4f}, {bw[1]:.4f}, {bw[2]:.4f}) mT")
+    print(f"magnet centre {out['magnet_position_m']} m, axis {out['magnet_axis_world']}, "
+          f"{out['distance_m'] * 1e3:.2f} mm from the sensor")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="magtwin", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"magtwin {__import__('magtwin').__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    common = _setup_options()
+
+    p = sub.add_parser("info", parents=[common], help="joints and ranges, tool mass, magnet moment, sensor pose")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("field", parents=[common], help="B at the sensor for one joint configuration")
+    p.add_argument("--joints", nargs=6, type=float, required=True, metavar="Q",
+                   help="joint_1..joint_6 in degrees (radians with --rad)")
+    p.add_argument("--rad", action="store_true", help="--joints are in radians")
+    p.add_argument("--model", choices=["exact", "dipole"], default="exact", help="field model (default exact)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_field)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except MagtwinError as err:
+        print(f"magtwin {args.command}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE

@@ -1,0 +1,64 @@
+"""The command line, run as a user runs it: a subprocess of the installed ``magtwin`` entry point."""
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+MAGTWIN = [shutil.which("magtwin")] if shutil.which("magtwin") else [sys.executable, "-m", "magtwin"]
+
+
+def run(*args):
+    return subprocess.run([*MAGTWIN, *args], capture_output=True, text=True, timeout=120)
+
+
+def test_info_json():
+    p = run("info", "--json")
+    assert p.returncode == 0, p.stderr
+    info = json.loads(p.stdout)
+    assert [j["name"] for j in info["joints"]] == [f"joint_{i}" for i in range(1, 7)]
+    assert info["joints"][0]["upper_deg"] == pytest.approx(np.degrees(2.90), abs=1e-3)
+    assert 0 < info["tool"]["mass_kg"] <= 0.3
+    assert info["tool"]["magnet_moment_Am2"] > 0
+    assert info["sensor"]["position_m"] == [0.3, 0.0, 0.12]
+
+
+def test_field_json_matches_the_api(twin):
+    q_deg = [10, 20, -30, 5, -50, 15]
+    p = run("field", "--joints", *map(str, q_deg), "--json")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert set(out) >= {"B_sensor_mT", "B_world_mT", "magnet_position_m"}
+    s = twin.state(np.radians(q_deg))
+    np.testing.assert_allclose(out["B_sensor_mT"], s.B_sensor * 1e3, atol=1e-6)
+    np.testing.assert_allclose(out["B_world_mT"], s.B_world * 1e3, atol=1e-6)
+    np.testing.assert_allclose(out["magnet_position_m"], s.magnet_pos, atol=1e-6)
+
+
+def test_field_in_radians_and_with_a_turned_sensor():
+    p = run("field", "--rad", "--joints", "0", "0.3", "-0.5", "0", "-1.0", "0", "--sensor-rpy-deg", "0", "0", "90",
+            "--json")
+    out = json.loads(p.stdout)
+    bw, bs = np.array(out["B_world_mT"]), np.array(out["B_sensor_mT"])
+    np.testing.assert_allclose(bs, [bw[1], -bw[0], bw[2]], atol=1e-6)  # sensor x = world y
+
+
+@pytest.mark.parametrize("args, says", [
+    (("info", "--magnet-diameter-mm", "-3"), "magnet diameter must be positive, got -3 mm"),
+    (("info", "--grade", "N99"), "unknown magnet grade 'N99'"),
+    (("info", "--hole-diameter-mm", "31"), "hole of 31.00 mm does not fit"),
+    (("info", "--magnet-count", "2"), "exceeds the Ned2 payload"),
+    (("field", "--joints", "0", "0", "0", "0", "0", "170"), "joint_6 = 170.00 deg is outside its range"),
+    (("field", "--joints", "0", "0"), "expected 6 arguments"),
+    (("info", "--scene", "nowhere"), "unknown scene 'nowhere'; built-in scenes: free"),
+    (("info", "--tool", "/nonexistent.toml"), "file not found"),
+])
+def test_bad_input_gives_one_clear_line(args, says):
+    p = run(*args)
+    assert p.returncode == 2
+    assert p.stdout == ""
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert says in lines[0] and "Traceback" not in p.stderr

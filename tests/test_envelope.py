@@ -1,0 +1,88 @@
+"""The collision primitives envelope the official link meshes, without gross bloat."""
+import mujoco
+import numpy as np
+import pytest
+
+from ned2_reference import REF, REF_REASON
+from twin.assets import asset
+
+pytestmark = pytest.mark.skipif(not REF.is_dir(), reason=REF_REASON)
+TOL = 1e-3
+
+
+def _inside(m, gid, pts_body) -> np.ndarray:
+    """Signed 'outside' distance (<= 0 inside) of points (body frame) to geom gid."""
+    R = np.array(mujoco.mju_quat2Mat, dtype=object) if False else None
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, m.geom_quat[gid])
+    local = (pts_body - m.geom_pos[gid]) @ mat.reshape(3, 3)
+    size = m.geom_size[gid]
+    kind = m.geom_type[gid]
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return np.max(np.abs(local) - size, axis=1)
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return np.maximum(np.hypot(local[:, 0], local[:, 1]) - size[0], np.abs(local[:, 2]) - size[1])
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        z = np.clip(local[:, 2], -size[1], size[1])
+        return np.linalg.norm(local - np.column_stack([0 * z, 0 * z, z]), axis=1) - size[0]
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return np.linalg.norm(local, axis=1) - size[0]
+    raise AssertionError(f"unexpected geom type {kind}")
+
+
+def _volume(m, gid) -> float:
+    s, kind = m.geom_size[gid], m.geom_type[gid]
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return 8 * np.prod(s)
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return np.pi * s[0] ** 2 * 2 * s[1]
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return np.pi * s[0] ** 2 * 2 * s[1] + 4 / 3 * np.pi * s[0] ** 3
+    return 4 / 3 * np.pi * s[0] ** 3
+
+
+@pytest.fixture(scope="module")
+def model():
+    return mujoco.MjModel.from_xml_path(str(asset("mjcf", "ned2.xml")))
+
+
+LINKS = ["base_link", "shoulder_link", "arm_link", "elbow_link", "forearm_link", "wrist_link", "hand_link"]
+
+
+def _link_mesh(link):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from fit_ned2_collision import link_mesh
+
+    return link_mesh(REF, link)
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_every_mesh_vertex_inside_the_link_geoms(model, link):
+    mesh = _link_mesh(link)
+    body = model.body(link).id
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
+    assert geoms, f"{link} has no collision geoms"
+    outside = np.min([_inside(model, g, mesh.vertices) for g in geoms], axis=0)
+    worst = outside.max()
+    assert worst <= TOL, f"{link}: {np.sum(outside > TOL)} vertices outside, worst by {worst * 1e3:.2f} mm"
+
+
+def test_total_volume_within_2_5x_hulls(model):
+    hull = sum(_link_mesh(link).convex_hull.volume for link in LINKS)
+    bodies = {model.body(link).id for link in LINKS}
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies]
+    ratio = sum(_volume(model, g) for g in geoms) / hull
+    assert ratio <= 2.5, ratio
+    assert ratio >= 1.0  # an envelope cannot be smaller than the hulls
+
+
+def test_inside_test_detects_a_vertex_outside(model):
+    """The checker itself: a point 2 mm beyond a box face is reported outside."""
+    g = model.geom("base_link_c0").id
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, model.geom_quat[g])
+    face = model.geom_pos[g] + mat.reshape(3, 3)[:, 0] * (model.geom_size[g][0] + 0.002)
+    assert _inside(model, g, face[None])[0] == pytest.approx(0.002)

@@ -1,0 +1,43 @@
+"""An installed wheel finds its assets (not only a checkout does)."""
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    pytest.importorskip("hatchling")
+    out = tmp_path_factory.mktemp("dist")
+    subprocess.run([sys.executable, "-m", "hatchling", "build", "-t", "wheel", "-d", str(out)], cwd=ROOT,
+                   check=True, capture_output=True, timeout=300)
+    (whl,) = out.glob("magtwin-*.whl")
+    return whl
+
+
+def test_wheel_carries_the_assets(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for required in ("twin/assets/mjcf/ned2.xml", "twin/assets/mjcf/magnet_tool.xml", "twin/assets/scenes/free.xml",
+                     "twin/assets/tools/default.toml", "magtwin/cli.py", "bridge/__init__.py",
+                     "calibration/__init__.py"):
+        assert required in names
+    assert not any(n.endswith(".stl") for n in names)  # no Niryo mesh is shipped
+
+
+def test_installed_wheel_runs_away_from_the_checkout(wheel, tmp_path):
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    p = subprocess.run([sys.executable, "-m", "magtwin", "info", "--json"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["tool"]["mass_kg"] > 0
+    where = subprocess.run([sys.executable, "-c", "import twin.assets as a; print(a.assets_dir())"], cwd=tmp_path,
+                           env=env, capture_output=True, text=True, timeout=60).stdout.strip()
+    assert Path(where) == site / "twin" / "assets"

@@ -1,0 +1,103 @@
+"""Files meant for people: the tool description (``assets/tools/*.toml``) and the setup, in mm and degrees.
+
+Parsed with pydantic (unknown keys and wrong types are refused, naming the key) and converted to the SI
+dataclasses of ``twin.magnet`` and ``twin.setup``, which check the physics (sizes, grade, payload).
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from twin.assets import asset
+from twin.errors import ConfigError, MagnetSpecError
+from twin.magnet import GRADES_T, HolderSpec, MagnetSpec, ToolSpec
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=False)
+
+
+class MagnetFile(_Strict):
+    diameter_mm: float = 30.0
+    length_mm: float = 30.0
+    grade: str | None = "N52"
+    polarization_T: float | None = None
+    hole: Literal["none", "radial", "axial"] = "radial"
+    hole_diameter_mm: float = 4.5
+    count: int = 1
+    polarity: Literal["toward", "away"] = "toward"
+
+
+class HolderFile(_Strict):
+    flange_diameter_mm: float = 40.0
+    flange_thickness_mm: float = 5.0
+    shaft_diameter_mm: float = 12.0
+    shaft_length_mm: float = 40.0
+    density_kg_m3: float = 1240.0
+
+
+class ToolFile(_Strict):
+    magnet: MagnetFile = MagnetFile()
+    holder: HolderFile = HolderFile()
+
+
+def format_validation_error(err: ValidationError, where: str) -> str:
+    first = err.errors()[0]
+    key = ".".join(str(p) for p in first["loc"])
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        return f"{where}: unknown key {key!r}"
+    if kind == "literal_error":
+        return f"{where}: {key}: {first['msg'].lower()}, got {first.get('input')!r}"
+    return f"{where}: {key}: {first['msg'].lower()} (got {first.get('input')!r})"
+
+
+def tool_from_file_model(f: ToolFile) -> ToolSpec:
+    m = f.magnet
+    common = dict(diameter_m=m.diameter_mm * 1e-3, length_m=m.length_mm * 1e-3, hole=m.hole,
+                  hole_diameter_m=m.hole_diameter_mm * 1e-3)
+    if m.polarization_T is not None:
+        if not math.isfinite(m.polarization_T):
+            raise MagnetSpecError(f"magnet polarization_T must be finite, got {m.polarization_T}")
+        magnet = MagnetSpec(polarization_T=m.polarization_T, grade=None, **common)
+    elif m.grade is not None:
+        magnet = MagnetSpec.from_grade(m.grade, **common)
+    else:
+        raise MagnetSpecError(f"magnet needs a grade ({', '.join(GRADES_T)}) or a polarization_T in tesla")
+    h = f.holder
+    holder = HolderSpec(flange_diameter_m=h.flange_diameter_mm * 1e-3, flange_thickness_m=h.flange_thickness_mm * 1e-3,
+                        shaft_diameter_m=h.shaft_diameter_mm * 1e-3, shaft_length_m=h.shaft_length_mm * 1e-3,
+                        density_kg_m3=h.density_kg_m3)
+    return ToolSpec(magnet=magnet, count=m.count, holder=holder, polarity=m.polarity)
+
+
+def parse_tool(data: dict, where: str = "tool", overrides: dict | None = None) -> ToolSpec:
+    """A ToolSpec from a TOML-like dict; ``overrides`` ({"magnet": {...}}) win over ``data``."""
+    merged = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for section, values in (overrides or {}).items():
+        merged.setdefault(section, {}).update({k: v for k, v in values.items() if v is not None})
+    try:
+        model = ToolFile.model_validate(merged)
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(err, where)) from None
+    return tool_from_file_model(model)
+
+
+def read_toml(path: Path | str) -> dict:
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML ({err})") from None
+
+
+def load_tool(path: Path | str | None = None, overrides: dict | None = None) -> ToolSpec:
+    """The tool from a TOML file (default: ``assets/tools/default.toml``)."""
+    path = Path(path) if path is not None else asset("tools", "default.toml")
+    return parse_tool(read_toml(path), where=str(path), overrides=overrides)

@@ -1,0 +1,191 @@
+"""The magnet tool: a holder fixed at the Ned2's ``tool_link`` and a stack of identical, axially magnetised
+NdFeB cylinders on it. SI units (m, kg, T).
+
+Tool frame = ``tool_link``: x is the approach direction and the magnetisation axis. The stack's centre (the
+``magnet`` frame, same axes) sits ``magnet_offset_m`` along x from the flange.
+
+A magnet may have a fixing hole:
+* ``radial``: a through cross-hole along the tool y axis at the magnet's mid-length (the seed paper's magnet,
+  fixed by a screw through the shaft);
+* ``axial``: a bore along the magnet axis (a ring magnet).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from scipy.integrate import quad
+
+from twin.errors import MagnetSpecError, PayloadError
+
+MU0 = 1.25663706127e-6  # T m / A (CODATA 2022, = magpylib.mu_0)
+NDFEB_DENSITY = 7500.0  # kg/m^3, sintered NdFeB (physics.md section 5)
+PAYLOAD_KG = 0.3  # Ned2 rated payload
+
+# Remanent polarization J = mu0 M (T), mid-band of the grade tables (physics.md section 5).
+GRADES_T = {"N35": 1.19, "N38": 1.24, "N40": 1.27, "N42": 1.30, "N45": 1.34, "N48": 1.39, "N50": 1.42,
+            "N52": 1.45}
+
+HoleKind = Literal["none", "radial", "axial"]
+Polarity = Literal["toward", "away"]
+
+
+def radial_hole_volume(hole_radius: float, magnet_radius: float) -> float:
+    """Volume of a cylindrical through cross-hole (radius a) in a cylinder of radius R, axes crossing at right
+    angles: V = int_{-a}^{a} 2 sqrt(a^2 - z^2) * 2 sqrt(R^2 - z^2) dz."""
+    a, R = hole_radius, magnet_radius
+    value, _ = quad(lambda z: 4.0 * math.sqrt(max(a * a - z * z, 0.0)) * math.sqrt(max(R * R - z * z, 0.0)),
+                    -a, a, epsabs=1e-15, epsrel=1e-12)
+    return value
+
+
+def _require_positive(part: str, name: str, value: float) -> None:
+    """MagnetSpecError unless value > 0; lengths are named and shown in mm, the unit of the tool files."""
+    if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
+        return
+    if name.endswith("_m"):
+        shown = f"{value * 1e3:g} mm" if isinstance(value, (int, float)) else repr(value)
+        raise MagnetSpecError(f"{part} {name[:-2].replace('_', ' ')} must be positive, got {shown}")
+    raise MagnetSpecError(f"{part} {name} must be positive, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MagnetSpec:
+    """One cylindrical magnet."""
+
+    diameter_m: float = 0.030
+    length_m: float = 0.030
+    polarization_T: float = GRADES_T["N52"]
+    hole: HoleKind = "radial"
+    hole_diameter_m: float = 0.0045
+    grade: str | None = "N52"
+
+    def __post_init__(self) -> None:
+        for name in ("diameter_m", "length_m", "polarization_T"):
+            _require_positive("magnet", name, getattr(self, name))
+        if self.polarization_T > 1.6:
+            raise MagnetSpecError(f"magnet polarization_T {self.polarization_T} T is above any NdFeB grade "
+                                  f"(N52 is {GRADES_T['N52']} T)")
+        if self.hole not in ("none", "radial", "axial"):
+            raise MagnetSpecError(f"magnet hole must be one of none, radial, axial; got {self.hole!r}")
+        if self.hole != "none":
+            d = self.hole_diameter_m
+            _require_positive("magnet", "hole_diameter_m", d)
+            limit = min(self.length_m, self.diameter_m) if self.hole == "radial" else self.diameter_m
+            what = "length and diameter" if self.hole == "radial" else "diameter"
+            if d >= limit:
+                raise MagnetSpecError(f"{self.hole} hole of {d * 1e3:.2f} mm does not fit: it must be narrower "
+                                      f"than the magnet {what} ({limit * 1e3:.2f} mm)")
+
+    @classmethod
+    def from_grade(cls, grade: str, **kw) -> "MagnetSpec":
+        key = grade.upper()
+        if key not in GRADES_T:
+            raise MagnetSpecError(f"unknown magnet grade {grade!r}; known grades: {', '.join(GRADES_T)} "
+                                  f"(or give a polarization in tesla)")
+        return cls(polarization_T=GRADES_T[key], grade=key, **kw)
+
+    @property
+    def radius_m(self) -> float:
+        return self.diameter_m / 2
+
+    @property
+    def outer_volume_m3(self) -> float:
+        return math.pi * self.radius_m**2 * self.length_m
+
+    @property
+    def hole_volume_m3(self) -> float:
+        if self.hole == "none":
+            return 0.0
+        if self.hole == "axial":
+            return math.pi * (self.hole_diameter_m / 2) ** 2 * self.length_m
+        return radial_hole_volume(self.hole_diameter_m / 2, self.radius_m)
+
+    @property
+    def volume_m3(self) -> float:
+        return self.outer_volume_m3 - self.hole_volume_m3
+
+    @property
+    def mass_kg(self) -> float:
+        return NDFEB_DENSITY * self.volume_m3
+
+    @property
+    def moment_Am2(self) -> float:
+        """|m| = M V = (J / mu0) V."""
+        return self.polarization_T / MU0 * self.volume_m3
+
+
+@dataclass(frozen=True)
+class HolderSpec:
+    """Printed holder: a flange disc on the tool flange and a shaft along tool x carrying the magnets."""
+
+    flange_diameter_m: float = 0.040
+    flange_thickness_m: float = 0.005
+    shaft_diameter_m: float = 0.012
+    shaft_length_m: float = 0.040
+    density_kg_m3: float = 1240.0  # PLA
+
+    def __post_init__(self) -> None:
+        for name in ("flange_diameter_m", "flange_thickness_m", "shaft_diameter_m", "shaft_length_m",
+                     "density_kg_m3"):
+            _require_positive("holder", name, getattr(self, name))
+
+    @property
+    def mass_kg(self) -> float:
+        flange = math.pi * (self.flange_diameter_m / 2) ** 2 * self.flange_thickness_m
+        shaft = math.pi * (self.shaft_diameter_m / 2) ** 2 * self.shaft_length_m
+        return self.density_kg_m3 * (flange + shaft)
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    """Holder plus ``count`` identical magnets stacked along tool x."""
+
+    magnet: MagnetSpec = field(default_factory=MagnetSpec)
+    count: int = 1
+    holder: HolderSpec = field(default_factory=HolderSpec)
+    polarity: Polarity = "toward"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.count, int) and self.count >= 1):
+            raise MagnetSpecError(f"magnet count must be a whole number >= 1, got {self.count!r}")
+        if self.polarity not in ("toward", "away"):
+            raise MagnetSpecError(f"polarity must be 'toward' or 'away' (north face toward or away from the "
+                                  f"sensor), got {self.polarity!r}")
+        if self.mass_kg > PAYLOAD_KG:
+            raise PayloadError(
+                f"tool mass {self.mass_kg * 1e3:.0f} g exceeds the Ned2 payload of {PAYLOAD_KG * 1e3:.0f} g: "
+                f"{self.count} x {self.magnet.mass_kg * 1e3:.1f} g magnets + {self.holder.mass_kg * 1e3:.1f} g holder")
+
+    @property
+    def sign(self) -> int:
+        """+1 when the magnetisation (north) points along +tool x, towards the sensor in an axis-aligned pose."""
+        return 1 if self.polarity == "toward" else -1
+
+    @property
+    def stack_length_m(self) -> float:
+        return self.count * self.magnet.length_m
+
+    @property
+    def magnet_offset_m(self) -> float:
+        """Distance along tool x from tool_link to the centre of the stack."""
+        return self.holder.flange_thickness_m + self.holder.shaft_length_m + self.stack_length_m / 2
+
+    @property
+    def magnets_mass_kg(self) -> float:
+        return self.count * self.magnet.mass_kg
+
+    @property
+    def mass_kg(self) -> float:
+        return self.magnets_mass_kg + self.holder.mass_kg
+
+    @property
+    def moment_Am2(self) -> float:
+        return self.count * self.magnet.moment_Am2
+
+    def moment_vector(self) -> np.ndarray:
+        """Dipole moment in the magnet frame (A m^2)."""
+        return np.array([self.sign * self.moment_Am2, 0.0, 0.0])

@@ -1,0 +1,119 @@
+"""Model assembly: the one place where MJCF is put together.
+
+robot (``assets/mjcf/ned2.xml``, included by every scene) + scene (``assets/scenes/<name>.xml``) + magnet tool
+(``assets/mjcf/magnet_tool.xml``, sized from the ToolSpec and attached at ``tool_link``) + sensor pose.
+
+MjSpec is used rather than dm_control's ``mjcf``: the tool is sized programmatically and attached with
+``site.attach_body``, the sensor mount is moved, and margins are set on every robot and tool geom, all on the
+compiled-model path MuJoCo itself maintains, with no string editing and no second model object model.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin.assets import asset, scene_path
+from twin.errors import AssetError
+from twin.magnet import ToolSpec
+from twin.rotations import wxyz_from_matrix
+from twin.setup import Setup
+
+ROBOT_BODIES = ("base_link", "shoulder_link", "arm_link", "elbow_link", "forearm_link", "wrist_link", "hand_link")
+JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
+TOOL_PREFIX = "tool/"
+MAGNET_SITE = TOOL_PREFIX + "magnet"
+TOOL_BODY = TOOL_PREFIX + "magnet_tool"
+SENSOR_SITE = "sensor"
+TOOL_SITE = "tool_link"
+
+
+def _cylinder_along_x(body: mujoco.MjsBody, name: str, radius: float, length: float, x0: float,
+                      mass: float, classname: mujoco.MjsDefault) -> None:
+    geom = body.add_geom(classname)
+    geom.name = name
+    geom.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+    geom.size = [radius, length / 2, 0]
+    geom.pos = [x0 + length / 2, 0, 0]
+    geom.quat = [np.cos(np.pi / 4), 0, np.sin(np.pi / 4), 0]  # local z -> x
+    geom.mass = mass
+
+
+def tool_spec(tool: ToolSpec) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec.from_file(str(asset("mjcf", "magnet_tool.xml")))
+    body = spec.body("magnet_tool")
+    h, m = tool.holder, tool.magnet
+    holder_cls, magnet_cls = spec.find_default("holder"), spec.find_default("magnet")
+    flange_mass = h.density_kg_m3 * np.pi * (h.flange_diameter_m / 2) ** 2 * h.flange_thickness_m
+    _cylinder_along_x(body, "flange", h.flange_diameter_m / 2, h.flange_thickness_m, 0.0, flange_mass, holder_cls)
+    _cylinder_along_x(body, "shaft", h.shaft_diameter_m / 2, h.shaft_length_m, h.flange_thickness_m,
+                      h.mass_kg - flange_mass, holder_cls)
+    x0 = h.flange_thickness_m + h.shaft_length_m
+    for i in range(tool.count):
+        _cylinder_along_x(body, f"magnet_{i}", m.radius_m, m.length_m, x0 + i * m.length_m, m.mass_kg, magnet_cls)
+    spec.site("magnet").pos = [tool.magnet_offset_m, 0, 0]
+    return spec
+
+
+def _place_sensor(spec: mujoco.MjSpec, setup: Setup) -> None:
+    mount = spec.body("sensor_mount")
+    if mount is None:
+        return  # scene without a sensor mount: the sensor site is where the scene puts it
+    mount.pos = list(setup.sensor.position_m)
+    mount.quat = list(wxyz_from_matrix(setup.sensor.rotation))
+    post = spec.geom("sensor_post")
+    if post is not None:
+        # The post stands on the table under the board and stops 2.6 mm below the chip (board thickness).
+        top = setup.sensor.position_m[2] - 0.0026
+        post.pos = [setup.sensor.position_m[0], setup.sensor.position_m[1], top / 2]
+        post.size = [post.size[0], max(top / 2, 1e-4), 0]
+
+
+@dataclass(frozen=True)
+class Assembly:
+    """A compiled model and the ids the twin reads every step."""
+
+    model: mujoco.MjModel
+    setup: Setup
+    joint_qpos: np.ndarray  # qpos addresses of joint_1..joint_6
+    joint_dof: np.ndarray
+    tool_site: int
+    magnet_site: int
+    sensor_site: int
+    robot_geoms: np.ndarray  # robot and tool geoms (the ones that carry the safety margin)
+    tool_geoms: np.ndarray
+
+
+def build_model(setup: Setup | None = None) -> Assembly:
+    setup = setup or Setup()
+    spec = mujoco.MjSpec.from_file(str(scene_path(setup.scene)))
+    tool_link = spec.site(TOOL_SITE)
+    if tool_link is None:
+        raise AssetError(f"scene {setup.scene} does not include the Ned2 (no site {TOOL_SITE!r})")
+    tool = tool_spec(setup.tool)
+    tool_link.attach_body(tool.body("magnet_tool"), TOOL_PREFIX, "")
+    _place_sensor(spec, setup)
+    if spec.site(SENSOR_SITE) is None:
+        raise AssetError(f"scene {setup.scene} has no site named {SENSOR_SITE!r}")
+    model = spec.compile()
+
+    robot_bodies = {model.body(name).id for name in ROBOT_BODIES}
+    tool_body = model.body(TOOL_BODY).id
+    robot_geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] in robot_bodies | {tool_body}])
+    # MuJoCo >= 3.9 detects contacts at distance < margin + gap and applies force below margin only. So the
+    # safety margin goes into gap: collision checks see everything closer than it, while the simulated arm
+    # feels no force before real contact.
+    model.geom_margin[robot_geoms] = 0.0
+    model.geom_gap[robot_geoms] = setup.margin_m
+    return Assembly(
+        model=model,
+        setup=setup,
+        joint_qpos=np.array([model.jnt_qposadr[model.joint(j).id] for j in JOINTS]),
+        joint_dof=np.array([model.jnt_dofadr[model.joint(j).id] for j in JOINTS]),
+        tool_site=model.site(TOOL_SITE).id,
+        magnet_site=model.site(MAGNET_SITE).id,
+        sensor_site=model.site(SENSOR_SITE).id,
+        robot_geoms=robot_geoms,
+        tool_geoms=np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] == tool_body]),
+    )

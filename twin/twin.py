@@ -1,0 +1,116 @@
+"""The digital twin: the compiled model, its data, and the field at the sensor as part of the state.
+
+Frames: world = robot base; ``tool_link`` x = approach direction; ``magnet`` = centre of the magnet stack, x =
+magnetisation axis; ``sensor`` = the Hall chip's axes. B is in tesla; ``B_sensor`` is in the sensor frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin.errors import ConfigError
+from twin.field import FieldModel, ToolField
+from twin.model import JOINTS, Assembly, build_model
+from twin.setup import Setup
+
+
+@dataclass(frozen=True)
+class TwinState:
+    """Kinematics and field for one configuration (arrays of shape (3,), (3,3)) or for N (leading axis N)."""
+
+    q: np.ndarray
+    tool_pos: np.ndarray
+    tool_rot: np.ndarray
+    magnet_pos: np.ndarray
+    magnet_rot: np.ndarray
+    B_world: np.ndarray
+    B_sensor: np.ndarray
+    sensor_pos: np.ndarray
+
+    @property
+    def magnet_axis(self) -> np.ndarray:
+        """Magnetisation axis (tool x) in the world frame."""
+        return self.magnet_rot[..., :, 0]
+
+    @property
+    def distance_m(self) -> np.ndarray:
+        """Distance from the centre of the magnet stack to the sensor."""
+        return np.linalg.norm(self.sensor_pos - self.magnet_pos, axis=-1)
+
+
+class Twin:
+    def __init__(self, setup: Setup | None = None, field_model: FieldModel = "exact"):
+        self.assembly: Assembly = build_model(setup)
+        self.setup = self.assembly.setup
+        self.model = self.assembly.model
+        self.data = mujoco.MjData(self.model)
+        self.field = ToolField.from_tool(self.setup.tool, self.setup.background_T)
+        self.field_model: FieldModel = field_model
+        mujoco.mj_kinematics(self.model, self.data)
+        sid = self.assembly.sensor_site
+        # The sensor sits on a static body, so its pose does not depend on q.
+        self.sensor_pos = self.data.site_xpos[sid].copy()
+        self.sensor_rot = self.data.site_xmat[sid].reshape(3, 3).copy()
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return JOINTS
+
+    @property
+    def joint_range(self) -> np.ndarray:
+        """(6, 2) lower/upper limits, rad."""
+        ids = [self.model.joint(j).id for j in JOINTS]
+        return self.model.jnt_range[ids].copy()
+
+    def validate_joints(self, q) -> np.ndarray:
+        """q as a float array (6,) or (N,6), or ConfigError naming the first bad joint and its range."""
+        q = np.asarray(q, float)
+        if q.shape[-1:] != (6,) or q.ndim > 2:
+            raise ConfigError(f"joint configuration must have 6 values (joint_1..joint_6), got shape {q.shape}")
+        lo, hi = self.joint_range.T
+        bad = ~np.isfinite(q) | (q < lo - 1e-9) | (q > hi + 1e-9)
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            j = idx[-1]
+            value = q[tuple(idx)]
+            raise ConfigError(f"{JOINTS[j]} = {np.degrees(value):.2f} deg is outside its range "
+                              f"[{np.degrees(lo[j]):.2f}, {np.degrees(hi[j]):.2f}] deg")
+        return q
+
+    def _kinematics(self, q: np.ndarray) -> None:
+        self.data.qpos[self.assembly.joint_qpos] = q
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def magnet_poses(self, Q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Tool and magnet poses for configurations Q (N,6): tool_pos, tool_rot, magnet_pos, magnet_rot."""
+        Q = np.atleast_2d(self.validate_joints(Q))
+        n = len(Q)
+        out = np.empty((n, 24))
+        a = self.assembly
+        for i, q in enumerate(Q):  # mj_kinematics is C; the loop costs ~5 us per configuration
+            self._kinematics(q)
+            out[i, 0:3] = self.data.site_xpos[a.tool_site]
+            out[i, 3:12] = self.data.site_xmat[a.tool_site]
+            out[i, 12:15] = self.data.site_xpos[a.magnet_site]
+            out[i, 15:24] = self.data.site_xmat[a.magnet_site]
+        return out[:, 0:3], out[:, 3:12].reshape(n, 3, 3), out[:, 12:15], out[:, 15:24].reshape(n, 3, 3)
+
+    def field_at_sensor(self, magnet_pos, magnet_rot, model: FieldModel | None = None):
+        """(B_sensor, B_world) in T for magnet poses (N,3), (N,3,3); one batched field evaluation."""
+        Bw = self.field.world(self.sensor_pos, magnet_pos, magnet_rot, model or self.field_model)
+        return Bw @ self.sensor_rot, Bw  # row-vector form of R^T B
+
+    def states(self, Q, model: FieldModel | None = None) -> TwinState:
+        """Batched state for configurations Q (N,6)."""
+        Q = np.atleast_2d(np.asarray(Q, float))
+        tool_pos, tool_rot, magnet_pos, magnet_rot = self.magnet_poses(Q)
+        B_sensor, B_world = self.field_at_sensor(magnet_pos, magnet_rot, model)
+        sensor = np.broadcast_to(self.sensor_pos, magnet_pos.shape)
+        return TwinState(Q, tool_pos, tool_rot, magnet_pos, magnet_rot, B_world, B_sensor, sensor)
+
+    def state(self, q, model: FieldModel | None = None) -> TwinState:
+        """State for one configuration q (6,): poses and the field the sensor reads."""
+        batch = self.states(np.asarray(q, float)[None], model)
+        return TwinState(*(getattr(batch, f)[0] for f in TwinState.__dataclass_fields__))
