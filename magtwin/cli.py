@@ -37,7 +37,7 @@ def _setup_options() -> argparse.ArgumentParser:
     g.add_argument("--hole-diameter-mm", type=float)
     g.add_argument("--polarity", choices=["toward", "away"], help="north face toward or away from the sensor")
     g.add_argument("--sensor-mm", nargs=3, type=float, metavar=("X", "Y", "Z"),
-                   help="sensor position in the world frame, mm (default 300 0 120)")
+                   help="sensor position in the world frame, mm (default 380 80 100)")
     g.add_argument("--sensor-rpy-deg", nargs=3, type=float, metavar=("ROLL", "PITCH", "YAW"),
                    help="sensor axes relative to the world, deg (default 0 0 0)")
     g.add_argument("--background-mT", nargs=3, type=float, metavar=("BX", "BY", "BZ"),
@@ -128,6 +128,57 @@ def cmd_field(args) -> int:
     return 0
 
 
+def _scan_rows(result) -> tuple[list[str], list[list]]:
+    header = ["order", "alpha_y_deg", "alpha_z_deg", "distance_mm", "reachable", "reason",
+              *[f"q{i}_rad" for i in range(1, 7)], "bx_design_mT", "by_design_mT", "bz_design_mT",
+              "bx_mT", "by_mT", "bz_mT", "angle_error_deg", "amplitude_error_mT"]
+    rows = []
+    for p in result.points:
+        q = p.q if p.reachable else np.full(6, np.nan)
+        rows.append([p.order, round(np.degrees(p.alpha_y), 6), round(np.degrees(p.alpha_z), 6),
+                     round(p.distance_m * 1e3, 4), int(p.reachable), p.reason or "",
+                     *np.round(q, 8), *np.round(p.B_design * 1e3, 6), *np.round(p.B_achieved * 1e3, 6),
+                     round(np.degrees(p.angle_error_rad), 6), round(p.amplitude_error_T * 1e3, 6)])
+    return header, rows
+
+
+def cmd_scan(args) -> int:
+    from pathlib import Path
+
+    from twin.figures import scan_figure
+    from twin.io import write_csv, write_json
+    from twin.scan import ErrorModel, grid, run_scan
+    from twin.twin import Twin
+
+    ay = grid(*args.alpha_y_deg, args.step_deg, "alpha_y")
+    az = grid(*args.alpha_z_deg, args.step_deg, "alpha_z")
+    for name, (lo, hi), limit in (("alpha_y", args.alpha_y_deg, 90), ("alpha_z", args.alpha_z_deg, 180)):
+        if lo < -limit or hi > limit:
+            raise MagtwinError(f"{name} range [{lo:g}, {hi:g}] deg is outside the allowed [-{limit}, {limit}] deg")
+    twin = Twin(setup_from_args(args))
+    errors = ErrorModel(seed=args.seed) if args.perturb else None
+    field_T = args.field_mT * 1e-3 if args.distance_mm is None else None
+    distance = args.distance_mm * 1e-3 if args.distance_mm is not None else None
+    result = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=ay, alpha_z=az, errors=errors)
+    summary = result.summary()
+    summary["distance_mm"] = result.points[0].distance_m * 1e3
+    if args.out:
+        out = Path(args.out)
+        header, rows = _scan_rows(result)
+        write_csv(out / "scan.csv", header, rows)
+        scan_figure(result, out / "scan.png")
+        write_json(out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        a = summary["angle_error_deg"]
+        print(f"{summary['n_reachable']}/{summary['n_targets']} reachable at {summary['distance_mm']:.2f} mm; "
+              f"angular error mean {a['mean']:.3f} / median {a['median']:.3f} / max {a['max']:.3f} deg; "
+              f"amplitude error mean {summary['amplitude_error_mT']['mean']:.4f} mT"
+              + (f"; written to {args.out}" if args.out else ""))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="magtwin", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"magtwin {__import__('magtwin').__version__}")
@@ -145,6 +196,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", choices=["exact", "dipole"], default="exact", help="field model (default exact)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_field)
+
+    p = sub.add_parser("scan", parents=[common], help="octant scan of field directions (seed paper Fig. 2B)")
+    amount = p.add_mutually_exclusive_group()
+    amount.add_argument("--field-mT", type=float, default=5.0, help="|B| at the sensor (default 5 mT)")
+    amount.add_argument("--distance-mm", type=float, help="magnet centre to sensor distance instead of |B|")
+    p.add_argument("--step-deg", type=float, default=10.0, help="grid step in alpha_y and alpha_z (default 10)")
+    p.add_argument("--alpha-y-deg", nargs=2, type=float, default=(0.0, 90.0), metavar=("LO", "HI"))
+    p.add_argument("--alpha-z-deg", nargs=2, type=float, default=(0.0, 90.0), metavar=("LO", "HI"))
+    p.add_argument("--perturb", action="store_true",
+                   help="apply the error model: 0.5 mm / 0.1 deg repeatability, 2 %% polarization, Hall 0.1 mT noise, 0.13 mT LSB")
+    p.add_argument("--seed", type=int, default=0, help="seed of the error model")
+    p.add_argument("--out", metavar="DIR", help="write scan.csv, scan.png and summary.json here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_scan)
     return parser
 
 

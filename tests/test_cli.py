@@ -22,7 +22,7 @@ def test_info_json():
     assert info["joints"][0]["upper_deg"] == pytest.approx(np.degrees(2.90), abs=1e-3)
     assert 0 < info["tool"]["mass_kg"] <= 0.3
     assert info["tool"]["magnet_moment_Am2"] > 0
-    assert info["sensor"]["position_m"] == [0.3, 0.0, 0.12]
+    assert info["sensor"]["position_m"] == [0.38, 0.08, 0.1]
 
 
 def test_field_json_matches_the_api(twin):

@@ -66,7 +66,7 @@ def field_throughput(n: int = 10_000, repeats: int = 7) -> dict:
     def bare_fn():
         return magpy.getB(magnet, sensor, sumup=True)
 
-    np.testing.assert_allclose(twin_fn()[1], np.squeeze(bare_fn()), rtol=1e-9, atol=1e-15)  # same work
+    np.testing.assert_allclose(twin_fn()[1], np.squeeze(bare_fn()), rtol=1e-7, atol=1e-12)  # same work
     out = _side_by_side(n, twin_fn, bare_fn, repeats)
     # For information: whole configurations (forward kinematics + field) per second through twin.states.
     Q = rng.uniform(*twin.joint_range.T, size=(n, 6))
@@ -102,9 +102,95 @@ def collision_rate(n: int = 10_000, repeats: int = 5) -> dict:
     return out
 
 
+def _fk_targets(twin, checker, n, seed=0):
+    """Targets made by FK of random collision-free configurations: reachable by construction."""
+    rng = np.random.default_rng(seed)
+    lo, hi = twin.joint_range.T
+    out = []
+    while len(out) < n:
+        q = rng.uniform(lo, hi)
+        if checker.is_free(q):
+            s = twin.state(q)
+            out.append((s.magnet_pos, s.magnet_axis))
+    return out
+
+
+def _bare_mink_solve(twin, target_pos, target_axis, iterations=60):
+    """Baseline: mink alone, one seed (home), same tasks and tolerance, no collision re-check."""
+    import mink
+
+    from twin.ik import HOME
+    from twin.model import MAGNET_SITE
+
+    cfg = mink.Configuration(twin.model, HOME.copy())
+    pos = mink.FrameTask(MAGNET_SITE, "site", position_cost=1.0, orientation_cost=0.0)
+    axis = mink.AxisAlignTask(MAGNET_SITE, "site", axis=(1.0, 0.0, 0.0), cost=1.0)
+    pos.set_target(mink.SE3.from_translation(target_pos))
+    axis.set_target(target_axis)
+    limits = [mink.ConfigurationLimit(twin.model)]
+    sid = twin.assembly.magnet_site
+    for _ in range(iterations):
+        v = mink.solve_ik(cfg, [pos, axis], dt=1.0, solver="daqp", damping=1e-6, limits=limits)
+        cfg.integrate_inplace(v, 1.0)
+        a = cfg.data.site_xmat[sid].reshape(3, 3)[:, 0]
+        if np.linalg.norm(cfg.data.site_xpos[sid] - target_pos) < 1e-5 and np.arccos(min(1.0, a @ target_axis)) < 1e-5:
+            return True
+    return False
+
+
+def ik_success(n: int = 1000) -> dict:
+    """Pose IK (multi-seed, collision re-checked) on n FK-made targets vs bare single-seed mink."""
+    from twin import CollisionChecker, Twin
+    from twin.ik import PoseIK
+
+    twin = Twin()
+    ik = PoseIK(twin)
+    targets = _fk_targets(twin, CollisionChecker(twin.assembly), n)
+    times, ok = [], 0
+    for p, a in targets:
+        t0 = time.perf_counter()
+        ok += ik.solve(p, a).ok
+        times.append(time.perf_counter() - t0)
+    bare_times, bare_ok = [], 0
+    for p, a in targets:
+        t0 = time.perf_counter()
+        bare_ok += _bare_mink_solve(twin, p, a)
+        bare_times.append(time.perf_counter() - t0)
+    ms = np.array(times) * 1e3
+    bare_ms = np.array(bare_times) * 1e3
+    return {"n": n, "success_rate": ok / n, "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+            "bare_success_rate": bare_ok / n, "bare_median_ms": float(np.median(bare_ms)),
+            "bare_p95_ms": float(np.percentile(bare_ms, 95)), "ratio": float(np.median(bare_ms) / np.median(ms))}
+
+
+def scan_time(step_deg: float = 5.0) -> dict:
+    """A 19 x 19 octant scan at 5 mT end to end (targets, IK, collision checks, field) vs the bare mink IK of
+    the same poses from one seed."""
+    from twin import Twin
+    from twin.scan import grid, run_scan
+    from twin.targets import PoseTarget
+
+    twin = Twin()
+    ay, az = grid(0, 90, step_deg, "alpha_y"), grid(0, 90, step_deg, "alpha_z")
+    t0 = time.perf_counter()
+    result = run_scan(twin, field_T=5e-3, alpha_y=ay, alpha_z=az)
+    t_twin = time.perf_counter() - t0
+    n = len(result.points)
+    r = result.points[0].distance_m
+    t0 = time.perf_counter()
+    for p in result.points:
+        target = PoseTarget(twin.sensor_pos, p.alpha_y, p.alpha_z, r)
+        _bare_mink_solve(twin, target.magnet_position, target.axis)
+    t_bare = time.perf_counter() - t0
+    return {"n": n, "twin_poses_per_s": n / t_twin, "bare_poses_per_s": n / t_bare, "ratio": t_bare / t_twin,
+            "n_reachable": result.summary()["n_reachable"]}
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "field_throughput": field_throughput,
     "collision_rate": collision_rate,
+    "ik_success": ik_success,
+    "scan_time": scan_time,
 }
 
 

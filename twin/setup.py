@@ -11,7 +11,7 @@ from twin.errors import ConfigError
 from twin.magnet import ToolSpec
 from twin.rotations import rpy_to_matrix
 
-DEFAULT_SENSOR_POSITION_M = (0.30, 0.0, 0.12)
+DEFAULT_SENSOR_POSITION_M = (0.38, 0.08, 0.10)  # the whole 5 mT octant is reachable from here
 DEFAULT_MARGIN_M = 0.005
 
 

@@ -1,0 +1,83 @@
+"""The octant scan: meander order, accuracy of a perfect twin, the error model's order of magnitude, outputs."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from twin.errors import ConfigError
+from twin.scan import ErrorModel, grid, meander, run_scan
+
+
+def test_meander_alternates_alpha_z():
+    order = meander(np.arange(3), np.arange(4))
+    assert order[:4] == [(0, 0), (0, 1), (0, 2), (0, 3)]
+    assert order[4:8] == [(1, 3), (1, 2), (1, 1), (1, 0)]
+    assert len(set(order)) == 12
+    steps = [abs(a[0] - b[0]) + abs(a[1] - b[1]) for a, b in zip(order, order[1:])]
+    assert max(steps) == 1  # neighbours only: the arm never jumps across the grid
+
+
+@pytest.fixture(scope="module")
+def perfect(twin):
+    return run_scan(twin, field_T=5e-3, alpha_y=grid(0, 90, 10, "y"), alpha_z=grid(0, 90, 10, "z"))
+
+
+def test_perfect_twin_meets_the_accuracy(perfect):
+    s = perfect.summary()
+    assert s["n_targets"] == 100
+    assert s["n_reachable"] >= 90
+    for p in perfect.points:
+        if p.reachable:
+            assert np.degrees(p.angle_error_rad) <= 0.1
+            assert p.amplitude_error_T * 1e3 <= 0.01
+        else:
+            assert p.reason
+    # designed fields: |B| = 5 mT along +n in the sensor frame (sensor axes = world axes here)
+    for p in perfect.points:
+        assert np.linalg.norm(p.B_design) == pytest.approx(5e-3, rel=1e-9)
+
+
+def test_error_model_gives_degrees_not_zero_and_not_ten(twin):
+    res = run_scan(twin, field_T=5e-3, alpha_y=grid(0, 90, 15, "y"), alpha_z=grid(0, 90, 15, "z"),
+                   errors=ErrorModel(seed=3))
+    mean = res.summary()["angle_error_deg"]["mean"]
+    assert 0.3 < mean < 5, mean
+    # the readings are quantised to the Hall LSB
+    B = np.array([p.B_achieved for p in res.points if p.reachable])
+    np.testing.assert_allclose(B / 0.13e-3, np.round(B / 0.13e-3), atol=1e-6)
+
+
+def test_zero_point_grid_is_refused():
+    with pytest.raises(ConfigError, match="step must be a positive"):
+        grid(0, 90, 0, "alpha_y")
+    with pytest.raises(ConfigError, match="is empty"):
+        grid(10, 0, 5, "alpha_z")
+
+
+def test_scan_cli_writes_results_png_and_summary(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "magtwin", "scan", "--step-deg", "30", "--out", str(tmp_path), "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    assert set(summary) >= {"n_targets", "n_reachable", "angle_error_deg", "amplitude_error_mT"}
+    assert set(summary["angle_error_deg"]) == {"mean", "median", "max"}
+    assert summary["n_targets"] == 16
+    rows = (tmp_path / "scan.csv").read_text().splitlines()
+    assert len(rows) == 17 and rows[0].startswith("order,alpha_y_deg,alpha_z_deg,distance_mm")
+    img = Image.open(tmp_path / "scan.png")
+    img.verify()
+    assert img.size[0] > 500
+    assert json.loads((tmp_path / "summary.json").read_text())["n_targets"] == 16
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--alpha-y-deg", "0", "100"], "outside the allowed [-90, 90] deg"),
+    (["--field-mT", "900"], "achievable"),
+    (["--step-deg", "0"], "step must be a positive"),
+])
+def test_scan_bad_input_one_line(args, says):
+    p = subprocess.run([sys.executable, "-m", "magtwin", "scan", *args], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and says in p.stderr and len(p.stderr.strip().splitlines()) == 1

@@ -1,0 +1,47 @@
+"""Pose and field targets: geometry of n(alpha_y, alpha_z), field direction, distance from the exact model."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from twin.errors import ConfigError
+from twin.rotations import angle_between
+from twin.scan import distance_limits
+from twin.targets import PoseTarget, angles, direction, distance_for_field, on_axis_field
+
+
+def test_direction_is_rz_ry_x(rng):
+    for ay, az in rng.uniform([-np.pi / 2, -np.pi], [np.pi / 2, np.pi], size=(50, 2)):
+        R = Rotation.from_euler("z", az).as_matrix() @ Rotation.from_euler("y", ay).as_matrix()
+        np.testing.assert_allclose(direction(ay, az), R @ [1, 0, 0], atol=1e-14)
+        np.testing.assert_allclose(angles(direction(ay, az)), (ay, az), atol=1e-12)
+    np.testing.assert_allclose(direction(np.pi / 2, 0), [0, 0, -1], atol=1e-15)  # alpha_y = 90: pointing down
+    np.testing.assert_allclose(direction(0, np.pi / 2), [0, 1, 0], atol=1e-15)
+
+
+def test_pose_target_field_points_along_plus_minus_n(twin, rng):
+    for ay, az in rng.uniform(0, np.pi / 2, size=(20, 2)):
+        t = PoseTarget(twin.sensor_pos, ay, az, 0.1)
+        R = Rotation.align_vectors([t.axis], [[1, 0, 0]])[0] * Rotation.from_rotvec([rng.uniform(0, 6), 0, 0])
+        B = twin.field.world(twin.sensor_pos, t.magnet_position, R.as_matrix())[0]
+        assert angle_between(B, t.axis) < 1e-9  # polarity "toward": +n
+        np.testing.assert_allclose(np.linalg.norm(twin.sensor_pos - t.magnet_position), 0.1)
+
+
+def test_distance_for_field_uses_the_exact_model(twin):
+    limits = distance_limits(twin)
+    r = distance_for_field(twin.field, 5e-3, limits)
+    assert on_axis_field(twin.field, r)[0] == pytest.approx(5e-3, rel=1e-10)
+    r_dipole = (4e-7 * np.pi * twin.setup.tool.moment_Am2 / (2 * np.pi * 5e-3)) ** (1 / 3)
+    assert r != pytest.approx(r_dipole, abs=1e-5)  # not the 1/r^3 distance
+    assert abs(r - r_dipole) < 0.005  # but close to it
+
+
+def test_unmakeable_field_names_the_range(twin):
+    with pytest.raises(ConfigError, match=r"achievable 0\.\d+-\d+\.\d mT"):
+        distance_for_field(twin.field, 2.0, distance_limits(twin))
+
+
+@pytest.mark.parametrize("ay, az", [(100, 0), (0, 200), (float("nan"), 0)])
+def test_alpha_out_of_range(ay, az):
+    with pytest.raises(ConfigError, match="outside"):
+        PoseTarget(np.zeros(3), np.radians(ay), np.radians(az), 0.1)

@@ -1,0 +1,167 @@
+"""The octant scan of the seed paper's Fig. 2B: a grid of (alpha_y, alpha_z) visited as a meander, each point a
+pose target at a fixed |B| or distance, solved by IK and read back through the twin (optionally perturbed by
+a realistic error model, so the twin predicts what a real run will measure)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from twin.errors import ConfigError
+from twin.ik import PoseIK
+from twin.rotations import angle_between
+from twin.targets import DistanceRange, PoseTarget, distance_for_field
+from twin.twin import Twin
+
+SENSOR_CLEARANCE_M = 0.010  # magnet face to sensor point, at the least
+
+
+@dataclass(frozen=True)
+class ErrorModel:
+    """Realistic errors of a real run. Defaults: Ned2 repeatability, N52 tolerance, TLE493D noise and LSB."""
+
+    position_sigma_m: float = 0.5e-3  # per axis, of the magnet centre
+    angle_sigma_rad: float = math.radians(0.1)  # tilt of the magnet axis
+    polarization_tolerance: float = 0.02  # the magnet's J is off by a uniform draw in +-this (one per run)
+    hall_noise_T: float = 0.1e-3  # RMS per axis
+    hall_lsb_T: float = 0.13e-3  # quantisation step (full range)
+    seed: int = 0
+
+
+def meander(alpha_y: np.ndarray, alpha_z: np.ndarray) -> list[tuple[int, int]]:
+    """Grid indices (iy, iz) in the paper's visiting order: alpha_z sweeps up, then down, row by row."""
+    order = []
+    for iy in range(len(alpha_y)):
+        cols = range(len(alpha_z)) if iy % 2 == 0 else range(len(alpha_z) - 1, -1, -1)
+        order += [(iy, iz) for iz in cols]
+    return order
+
+
+def grid(lo_deg: float, hi_deg: float, step_deg: float, name: str) -> np.ndarray:
+    if not (math.isfinite(step_deg) and step_deg > 0):
+        raise ConfigError(f"{name} step must be a positive number of degrees, got {step_deg}")
+    if not (math.isfinite(lo_deg) and math.isfinite(hi_deg)) or hi_deg < lo_deg:
+        raise ConfigError(f"{name} range [{lo_deg}, {hi_deg}] deg is empty: give LO <= HI")
+    values = np.arange(lo_deg, hi_deg + 1e-9, step_deg)
+    return np.radians(values)
+
+
+@dataclass
+class ScanPoint:
+    order: int
+    alpha_y: float
+    alpha_z: float
+    distance_m: float
+    reachable: bool
+    reason: str | None
+    q: np.ndarray
+    B_design: np.ndarray  # sensor frame, T
+    B_achieved: np.ndarray  # sensor frame, T (nan when unreachable)
+
+    @property
+    def angle_error_rad(self) -> float:
+        return float(angle_between(self.B_achieved, self.B_design)) if self.reachable else math.nan
+
+    @property
+    def amplitude_error_T(self) -> float:
+        return float(abs(np.linalg.norm(self.B_achieved) - np.linalg.norm(self.B_design))) if self.reachable else math.nan
+
+
+@dataclass
+class ScanResult:
+    alpha_y: np.ndarray
+    alpha_z: np.ndarray
+    points: list[ScanPoint] = field(default_factory=list)
+    perturbed: bool = False
+
+    def summary(self) -> dict:
+        ok = [p for p in self.points if p.reachable]
+        ang = np.degrees([p.angle_error_rad for p in ok]) if ok else np.array([np.nan])
+        amp = np.array([p.amplitude_error_T for p in ok]) * 1e3 if ok else np.array([np.nan])
+        reasons: dict[str, int] = {}
+        for p in self.points:
+            if not p.reachable:
+                reasons[p.reason] = reasons.get(p.reason, 0) + 1
+        return {
+            "n_targets": len(self.points),
+            "n_reachable": len(ok),
+            "angle_error_deg": {"mean": float(np.mean(ang)), "median": float(np.median(ang)), "max": float(np.max(ang))},
+            "amplitude_error_mT": {"mean": float(np.mean(amp)), "max": float(np.max(amp))},
+            "unreachable_reasons": reasons,
+            "perturbed": self.perturbed,
+        }
+
+
+def distance_limits(twin: Twin) -> DistanceRange:
+    """On-axis distances the magnet centre can take from the sensor: its face clear of the sensor by
+    SENSOR_CLEARANCE_M, and within 0.5 m (beyond that the arm cannot wrap around the sensor)."""
+    tool = twin.setup.tool
+    r_min = max(tool.stack_length_m / 2, tool.magnet.radius_m) + SENSOR_CLEARANCE_M
+    return DistanceRange(r_min, 0.5)
+
+
+class Perturber:
+    """Draws the errors of one run: magnet pose per point, polarization once, Hall noise and LSB per reading."""
+
+    def __init__(self, model: ErrorModel):
+        self.model = model
+        self.rng = np.random.default_rng(model.seed)
+        self.polarization_scale = 1 + self.rng.uniform(-1, 1) * model.polarization_tolerance
+
+    def pose(self, pos, rot):
+        m = self.model
+        pos = pos + self.rng.normal(0, m.position_sigma_m, 3)
+        axis = self.rng.normal(size=3)
+        tilt = Rotation.from_rotvec(axis / np.linalg.norm(axis) * self.rng.normal(0, m.angle_sigma_rad))
+        return pos, tilt.as_matrix() @ rot
+
+    def reading(self, B):
+        m = self.model
+        noisy = B + self.rng.normal(0, m.hall_noise_T, 3)
+        return np.round(noisy / m.hall_lsb_T) * m.hall_lsb_T if m.hall_lsb_T > 0 else noisy
+
+
+def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | None = None,
+             alpha_y: np.ndarray, alpha_z: np.ndarray, errors: ErrorModel | None = None,
+             ik: PoseIK | None = None, progress=None) -> ScanResult:
+    """Scan the grid at a fixed on-axis |B| (``field_T``) or distance. Designed fields are in the sensor frame."""
+    if (field_T is None) == (distance_m is None):
+        raise ConfigError("give exactly one of a field magnitude or a distance")
+    limits = distance_limits(twin)
+    if field_T is not None:
+        r = distance_for_field(twin.field, field_T, limits)
+    else:
+        if not (limits.min_m <= distance_m <= limits.max_m):
+            raise ConfigError(f"distance {distance_m * 1e3:.1f} mm is outside {limits.min_m * 1e3:.1f}-"
+                              f"{limits.max_m * 1e3:.0f} mm (magnet face clear of the sensor, within reach)")
+        r = distance_m
+    ik = ik or PoseIK(twin)
+    perturber = Perturber(errors) if errors else None
+    background = twin.sensor_rot.T @ twin.field.background_T  # sensor frame
+    result = ScanResult(alpha_y, alpha_z, perturbed=errors is not None)
+    q_prev = None
+    order = meander(alpha_y, alpha_z)
+    for k, (iy, iz) in enumerate(order):
+        target = PoseTarget(twin.sensor_pos, float(alpha_y[iy]), float(alpha_z[iz]), r)
+        n = target.axis
+        # Designed: the field of the ideal pose (exact model): along sign * n with the magnitude at r.
+        ideal_rot = Rotation.align_vectors([n], [[1, 0, 0]])[0].as_matrix()
+        B_design = twin.field_at_sensor(target.magnet_position[None], ideal_rot[None])[0][0]
+        sol = ik.solve(target.magnet_position, n, q_start=q_prev)
+        B_achieved = np.full(3, np.nan)
+        if sol.ok:
+            q_prev = sol.q
+            s = twin.state(sol.q)
+            if perturber is None:
+                B_achieved = s.B_sensor
+            else:
+                pos, rot = perturber.pose(s.magnet_pos, s.magnet_rot)
+                B_magnet = twin.field_at_sensor(pos[None], rot[None])[0][0] - background
+                B_achieved = perturber.reading(B_magnet * perturber.polarization_scale + background)
+        result.points.append(ScanPoint(k, target.alpha_y, target.alpha_z, r, sol.ok, sol.reason, sol.q,
+                                       B_design, B_achieved))
+        if progress:
+            progress(k + 1, len(order))
+    return result

@@ -1,0 +1,98 @@
+"""Targets around the sensor (seed paper Fig. 1C), world frame, SI.
+
+A **pose target** is (p, alpha_y, alpha_z, r): the TCP at the sensor point p with its x axis along
+
+    n(alpha_y, alpha_z) = Rz(alpha_z) Ry(alpha_y) x_hat = (cos az cos ay, sin az cos ay, -sin ay),
+
+the magnet centre at p - r n, magnetised along +n (polarity "toward") or -n ("away"), so the field at p points
+along +n or -n. Roll about n is free (the magnet is axially symmetric; the paper leaves alpha_x unused).
+alpha_y = alpha_z = 0 puts the magnet between the robot and the sensor, pointing +x; alpha_y = 90 deg puts it
+above the sensor, pointing down (-z); alpha_z = 90 deg puts it on the -y side, pointing +y. The octant
+alpha_y, alpha_z in [0, 90] deg therefore makes fields in the +x, +y, -z octant (for polarity "toward").
+
+A **field target** is a vector B at the sensor: its direction gives n (B^ = +-n), its magnitude the distance
+r, solved on the magnet axis with the exact field model (not 1/r^3: that is ~1 % off at 10 cm).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from twin.errors import ConfigError
+from twin.field import ToolField
+
+ALPHA_Y_RANGE = (-math.pi / 2, math.pi / 2)
+ALPHA_Z_RANGE = (-math.pi, math.pi)
+
+
+def direction(alpha_y, alpha_z) -> np.ndarray:
+    """n(alpha_y, alpha_z), broadcasting over arrays; shape (..., 3)."""
+    ay, az = np.asarray(alpha_y, float), np.asarray(alpha_z, float)
+    return np.stack([np.cos(az) * np.cos(ay), np.sin(az) * np.cos(ay), -np.sin(ay)], axis=-1)
+
+
+def angles(n) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of ``direction``: (alpha_y, alpha_z) with alpha_y in [-90, 90] deg."""
+    n = np.asarray(n, float)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.arcsin(np.clip(-n[..., 2], -1, 1)), np.arctan2(n[..., 1], n[..., 0])
+
+
+@dataclass(frozen=True)
+class PoseTarget:
+    sensor_point: np.ndarray  # p, world
+    alpha_y: float
+    alpha_z: float
+    distance_m: float  # r, magnet centre to p
+
+    def __post_init__(self) -> None:
+        lo, hi = ALPHA_Y_RANGE
+        if not (math.isfinite(self.alpha_y) and lo - 1e-12 <= self.alpha_y <= hi + 1e-12):
+            raise ConfigError(f"alpha_y = {math.degrees(self.alpha_y):.2f} deg is outside [-90, 90] deg")
+        lo, hi = ALPHA_Z_RANGE
+        if not (math.isfinite(self.alpha_z) and lo - 1e-12 <= self.alpha_z <= hi + 1e-12):
+            raise ConfigError(f"alpha_z = {math.degrees(self.alpha_z):.2f} deg is outside [-180, 180] deg")
+        if not (math.isfinite(self.distance_m) and self.distance_m > 0):
+            raise ConfigError(f"distance must be positive, got {self.distance_m * 1e3:g} mm")
+
+    @property
+    def axis(self) -> np.ndarray:
+        return direction(self.alpha_y, self.alpha_z)
+
+    @property
+    def magnet_position(self) -> np.ndarray:
+        return np.asarray(self.sensor_point, float) - self.distance_m * self.axis
+
+
+def on_axis_field(field: ToolField, r) -> np.ndarray:
+    """|B| (T) on the magnet axis at distances r (m) from the magnet centre, exact model, no background."""
+    r = np.atleast_1d(np.asarray(r, float))
+    pts = np.column_stack([r, np.zeros_like(r), np.zeros_like(r)])
+    bare = ToolField(field.sources, np.zeros(3))
+    return np.abs(bare.world(pts, np.zeros((len(r), 3)), np.broadcast_to(np.eye(3), (len(r), 3, 3)))[:, 0])
+
+
+@dataclass(frozen=True)
+class DistanceRange:
+    """Distances the magnet can sit at on its axis, and the field magnitudes they give."""
+
+    min_m: float
+    max_m: float
+
+    def field_range_T(self, field: ToolField) -> tuple[float, float]:
+        b = on_axis_field(field, [self.max_m, self.min_m])
+        return float(b[0]), float(b[1])
+
+
+def distance_for_field(field: ToolField, magnitude_T: float, limits: DistanceRange) -> float:
+    """r such that the exact on-axis |B|(r) = magnitude; ConfigError naming the achievable range otherwise."""
+    b_min, b_max = limits.field_range_T(field)
+    if not (math.isfinite(magnitude_T) and b_min <= magnitude_T <= b_max):
+        raise ConfigError(f"|B| = {magnitude_T * 1e3:.3f} mT cannot be made on the magnet axis within "
+                          f"{limits.min_m * 1e3:.0f}-{limits.max_m * 1e3:.0f} mm: achievable "
+                          f"{b_min * 1e3:.3f}-{b_max * 1e3:.1f} mT")
+    return float(brentq(lambda r: on_axis_field(field, r)[0] - magnitude_T, limits.min_m, limits.max_m,
+                        xtol=1e-10, rtol=1e-12))
