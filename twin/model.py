@@ -106,6 +106,11 @@ def build_model(setup: Setup | None = None) -> Assembly:
     # feels no force before real contact.
     model.geom_margin[robot_geoms] = 0.0
     model.geom_gap[robot_geoms] = setup.margin_m
+    # MuJoCo 4.0.1's midphase (per-body bounding-volume trees) misses pairs that are within the gap but not
+    # yet overlapping: a tilted magnet 4 mm above the table was reported free
+    # (tests/test_collision.py::test_a_pose_just_inside_the_margin_is_not_free). Without it, every pair that
+    # passes the bounding-sphere test goes to the narrowphase, which honours the gap.
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
     return Assembly(
         model=model,
         setup=setup,
