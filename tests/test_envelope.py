@@ -12,7 +12,6 @@ TOL = 1e-3
 
 def _inside(m, gid, pts_body) -> np.ndarray:
     """Signed 'outside' distance (<= 0 inside) of points (body frame) to geom gid."""
-    R = np.array(mujoco.mju_quat2Mat, dtype=object) if False else None
     mat = np.zeros(9)
     mujoco.mju_quat2Mat(mat, m.geom_quat[gid])
     local = (pts_body - m.geom_pos[gid]) @ mat.reshape(3, 3)
