@@ -138,30 +138,35 @@ def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | No
                               f"{limits.max_m * 1e3:.0f} mm (magnet face clear of the sensor, within reach)")
         r = distance_m
     ik = ik or PoseIK(twin)
-    perturber = Perturber(errors) if errors else None
     background = twin.sensor_rot.T @ twin.field.background_T  # sensor frame
-    result = ScanResult(alpha_y, alpha_z, perturbed=errors is not None)
-    q_prev = None
     order = meander(alpha_y, alpha_z)
-    for k, (iy, iz) in enumerate(order):
-        target = PoseTarget(twin.sensor_pos, float(alpha_y[iy]), float(alpha_z[iz]), r)
-        n = target.axis
-        # Designed: the field of the ideal pose (exact model): along sign * n with the magnitude at r.
-        ideal_rot = Rotation.align_vectors([n], [[1, 0, 0]])[0].as_matrix()
-        B_design = twin.field_at_sensor(target.magnet_position[None], ideal_rot[None])[0][0]
-        sol = ik.solve(target.magnet_position, n, q_start=q_prev)
-        B_achieved = np.full(3, np.nan)
-        if sol.ok:
-            q_prev = sol.q
-            s = twin.state(sol.q)
-            if perturber is None:
-                B_achieved = s.B_sensor
-            else:
-                pos, rot = perturber.pose(s.magnet_pos, s.magnet_rot)
-                B_magnet = twin.field_at_sensor(pos[None], rot[None])[0][0] - background
-                B_achieved = perturber.reading(B_magnet * perturber.polarization_scale + background)
-        result.points.append(ScanPoint(k, target.alpha_y, target.alpha_z, r, sol.ok, sol.reason, sol.q,
-                                       B_design, B_achieved))
+    targets = [PoseTarget(twin.sensor_pos, float(alpha_y[iy]), float(alpha_z[iz]), r) for iy, iz in order]
+    solutions, q_prev = [], None
+    for k, target in enumerate(targets):  # IK is sequential: each solve starts from the previous waypoint
+        sol = ik.solve(target.magnet_position, target.axis, q_start=q_prev)
+        q_prev = sol.q if sol.ok else q_prev
+        solutions.append(sol)
         if progress:
             progress(k + 1, len(order))
+    # Designed: the field of the ideal pose (exact model), along +-n with the magnitude at r; one batch.
+    ideal_pos = np.array([t.magnet_position for t in targets])
+    ideal_rot = np.array([Rotation.align_vectors([t.axis], [[1, 0, 0]])[0].as_matrix() for t in targets])
+    B_design = twin.field_at_sensor(ideal_pos, ideal_rot)[0]
+    # Achieved: the field of the IK solutions, one batch, then the error model if asked.
+    B_achieved = np.full((len(targets), 3), np.nan)
+    reached = np.array([s.ok for s in solutions])
+    if reached.any():
+        states = twin.states(np.array([s.q for s, ok in zip(solutions, reached) if ok]))
+        if errors is None:
+            B_achieved[reached] = states.B_sensor
+        else:
+            perturber = Perturber(errors)
+            poses = [perturber.pose(p, R) for p, R in zip(states.magnet_pos, states.magnet_rot)]
+            pos, rot = np.array([p for p, _ in poses]), np.array([R for _, R in poses])
+            B_magnet = twin.field_at_sensor(pos, rot)[0] - background
+            B_achieved[reached] = [perturber.reading(b) for b in B_magnet * perturber.polarization_scale + background]
+    result = ScanResult(alpha_y, alpha_z, perturbed=errors is not None)
+    for k, (target, sol) in enumerate(zip(targets, solutions)):
+        result.points.append(ScanPoint(k, target.alpha_y, target.alpha_z, r, sol.ok, sol.reason, sol.q,
+                                       B_design[k], B_achieved[k]))
     return result
