@@ -128,33 +128,16 @@ def cmd_field(args) -> int:
     return 0
 
 
-def _scan_rows(result) -> tuple[list[str], list[list]]:
-    header = ["order", "alpha_y_deg", "alpha_z_deg", "distance_mm", "reachable", "reason",
-              *[f"q{i}_rad" for i in range(1, 7)], "bx_design_mT", "by_design_mT", "bz_design_mT",
-              "bx_mT", "by_mT", "bz_mT", "angle_error_deg", "amplitude_error_mT"]
-    rows = []
-    for p in result.points:
-        q = p.q if p.reachable else np.full(6, np.nan)
-        rows.append([p.order, round(np.degrees(p.alpha_y), 6), round(np.degrees(p.alpha_z), 6),
-                     round(p.distance_m * 1e3, 4), int(p.reachable), p.reason or "",
-                     *np.round(q, 8), *np.round(p.B_design * 1e3, 6), *np.round(p.B_achieved * 1e3, 6),
-                     round(np.degrees(p.angle_error_rad), 6), round(p.amplitude_error_T * 1e3, 6)])
-    return header, rows
-
-
 def cmd_scan(args) -> int:
     from pathlib import Path
 
     from twin.figures import scan_figure
     from twin.io import write_csv, write_json
-    from twin.scan import ErrorModel, grid, run_scan
+    from twin.scan import ErrorModel, grid, result_table, run_scan
     from twin.twin import Twin
 
     ay = grid(*args.alpha_y_deg, args.step_deg, "alpha_y")
     az = grid(*args.alpha_z_deg, args.step_deg, "alpha_z")
-    for name, (lo, hi), limit in (("alpha_y", args.alpha_y_deg, 90), ("alpha_z", args.alpha_z_deg, 180)):
-        if lo < -limit or hi > limit:
-            raise MagtwinError(f"{name} range [{lo:g}, {hi:g}] deg is outside the allowed [-{limit}, {limit}] deg")
     twin = Twin(setup_from_args(args))
     errors = ErrorModel(seed=args.seed) if args.perturb else None
     field_T = args.field_mT * 1e-3 if args.distance_mm is None else None
@@ -164,7 +147,7 @@ def cmd_scan(args) -> int:
     summary["distance_mm"] = result.points[0].distance_m * 1e3
     if args.out:
         out = Path(args.out)
-        header, rows = _scan_rows(result)
+        header, rows = result_table(result)
         write_csv(out / "scan.csv", header, rows)
         scan_figure(result, out / "scan.png")
         write_json(out / "summary.json", summary)

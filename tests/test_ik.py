@@ -47,7 +47,7 @@ def test_every_failure_has_a_reason():
     t = Twin(Setup(sensor=SensorPose(position_m=(0.30, 0.0, 0.12))))  # too close: some poses fold the arm
     from twin.scan import grid, run_scan
 
-    res = run_scan(t, field_T=5e-3, alpha_y=grid(0, 90, 15, "y"), alpha_z=grid(0, 90, 15, "z"))
+    res = run_scan(t, field_T=5e-3, alpha_y=grid(0, 90, 15, "alpha_y"), alpha_z=grid(0, 90, 15, "alpha_z"))
     failed = [p for p in res.points if not p.reachable]
     assert failed, "this sensor position should leave some poses unreachable"
     assert all(p.reason in REASONS for p in failed)

@@ -22,7 +22,7 @@ def test_meander_alternates_alpha_z():
 
 @pytest.fixture(scope="module")
 def perfect(twin):
-    return run_scan(twin, field_T=5e-3, alpha_y=grid(0, 90, 10, "y"), alpha_z=grid(0, 90, 10, "z"))
+    return run_scan(twin, field_T=5e-3, alpha_y=grid(0, 90, 10, "alpha_y"), alpha_z=grid(0, 90, 10, "alpha_z"))
 
 
 def test_perfect_twin_meets_the_accuracy(perfect):
@@ -41,7 +41,7 @@ def test_perfect_twin_meets_the_accuracy(perfect):
 
 
 def test_error_model_gives_degrees_not_zero_and_not_ten(twin):
-    res = run_scan(twin, field_T=5e-3, alpha_y=grid(0, 90, 15, "y"), alpha_z=grid(0, 90, 15, "z"),
+    res = run_scan(twin, field_T=5e-3, alpha_y=grid(0, 90, 15, "alpha_y"), alpha_z=grid(0, 90, 15, "alpha_z"),
                    errors=ErrorModel(seed=3))
     mean = res.summary()["angle_error_deg"]["mean"]
     assert 0.3 < mean < 5, mean
@@ -81,3 +81,9 @@ def test_scan_cli_writes_results_png_and_summary(tmp_path):
 def test_scan_bad_input_one_line(args, says):
     p = subprocess.run([sys.executable, "-m", "magtwin", "scan", *args], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and says in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_grid_refuses_angles_outside_their_range():
+    with pytest.raises(ConfigError, match=r"outside the allowed \[-90, 90\] deg"):
+        grid(0, 100, 10, "alpha_y")
+    assert len(grid(-180, 180, 90, "alpha_z")) == 5

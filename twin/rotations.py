@@ -11,10 +11,6 @@ def rpy_to_matrix(rpy) -> np.ndarray:
     return Rotation.from_euler("xyz", rpy).as_matrix()  # scipy lower case = extrinsic = URDF rpy
 
 
-def matrix_to_rpy(R) -> np.ndarray:
-    return Rotation.from_matrix(R).as_euler("xyz")
-
-
 def wxyz_from_matrix(R) -> np.ndarray:
     return np.roll(Rotation.from_matrix(R).as_quat(), 1, axis=-1)
 

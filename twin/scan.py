@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from twin.errors import ConfigError
 from twin.ik import PoseIK
 from twin.rotations import angle_between
-from twin.targets import DistanceRange, PoseTarget, distance_for_field
+from twin.targets import ALPHA_RANGES, DistanceRange, PoseTarget, distance_for_field
 from twin.twin import Twin
 
 SENSOR_CLEARANCE_M = 0.010  # magnet face to sensor point, at the least
@@ -40,10 +40,16 @@ def meander(alpha_y: np.ndarray, alpha_z: np.ndarray) -> list[tuple[int, int]]:
 
 
 def grid(lo_deg: float, hi_deg: float, step_deg: float, name: str) -> np.ndarray:
+    """Angles (rad) from lo to hi in steps, for ``alpha_y`` or ``alpha_z``; ConfigError when empty or outside
+    the angle's allowed range."""
+    allowed = np.degrees(ALPHA_RANGES[name])
     if not (math.isfinite(step_deg) and step_deg > 0):
         raise ConfigError(f"{name} step must be a positive number of degrees, got {step_deg}")
     if not (math.isfinite(lo_deg) and math.isfinite(hi_deg)) or hi_deg < lo_deg:
         raise ConfigError(f"{name} range [{lo_deg}, {hi_deg}] deg is empty: give LO <= HI")
+    if lo_deg < allowed[0] - 1e-9 or hi_deg > allowed[1] + 1e-9:
+        raise ConfigError(f"{name} range [{lo_deg:g}, {hi_deg:g}] deg is outside the allowed "
+                          f"[{allowed[0]:g}, {allowed[1]:g}] deg")
     values = np.arange(lo_deg, hi_deg + 1e-9, step_deg)
     return np.radians(values)
 
@@ -94,6 +100,23 @@ class ScanResult:
         }
 
 
+TABLE_HEADER = ["order", "alpha_y_deg", "alpha_z_deg", "distance_mm", "reachable", "reason",
+                *[f"q{i}_rad" for i in range(1, 7)], "bx_design_mT", "by_design_mT", "bz_design_mT",
+                "bx_mT", "by_mT", "bz_mT", "angle_error_deg", "amplitude_error_mT"]
+
+
+def result_table(result: ScanResult) -> tuple[list[str], list[list]]:
+    """One row per point, for people (deg, mm, mT); joints in rad as the bridge sends them."""
+    rows = []
+    for p in result.points:
+        q = p.q if p.reachable else np.full(6, np.nan)
+        rows.append([p.order, round(np.degrees(p.alpha_y), 6), round(np.degrees(p.alpha_z), 6),
+                     round(p.distance_m * 1e3, 4), int(p.reachable), p.reason or "",
+                     *np.round(q, 8), *np.round(p.B_design * 1e3, 6), *np.round(p.B_achieved * 1e3, 6),
+                     round(np.degrees(p.angle_error_rad), 6), round(p.amplitude_error_T * 1e3, 6)])
+    return TABLE_HEADER, rows
+
+
 def distance_limits(twin: Twin) -> DistanceRange:
     """On-axis distances the magnet centre can take from the sensor: its face clear of the sensor by
     SENSOR_CLEARANCE_M, and within 0.5 m (beyond that the arm cannot wrap around the sensor)."""
@@ -110,16 +133,18 @@ class Perturber:
         self.rng = np.random.default_rng(model.seed)
         self.polarization_scale = 1 + self.rng.uniform(-1, 1) * model.polarization_tolerance
 
-    def pose(self, pos, rot):
-        m = self.model
-        pos = pos + self.rng.normal(0, m.position_sigma_m, 3)
-        axis = self.rng.normal(size=3)
-        tilt = Rotation.from_rotvec(axis / np.linalg.norm(axis) * self.rng.normal(0, m.angle_sigma_rad))
-        return pos, tilt.as_matrix() @ rot
+    def poses(self, pos: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Perturbed magnet poses for (N,3) positions and (N,3,3) rotations."""
+        m, n = self.model, len(pos)
+        axis = self.rng.normal(size=(n, 3))
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        tilt = Rotation.from_rotvec(axis * self.rng.normal(0, m.angle_sigma_rad, (n, 1))).as_matrix()
+        return pos + self.rng.normal(0, m.position_sigma_m, (n, 3)), tilt @ rot
 
-    def reading(self, B):
+    def readings(self, B: np.ndarray) -> np.ndarray:
+        """Hall readings of true fields B (N,3): noise, then quantisation to the LSB."""
         m = self.model
-        noisy = B + self.rng.normal(0, m.hall_noise_T, 3)
+        noisy = B + self.rng.normal(0, m.hall_noise_T, B.shape)
         return np.round(noisy / m.hall_lsb_T) * m.hall_lsb_T if m.hall_lsb_T > 0 else noisy
 
 
@@ -161,10 +186,8 @@ def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | No
             B_achieved[reached] = states.B_sensor
         else:
             perturber = Perturber(errors)
-            poses = [perturber.pose(p, R) for p, R in zip(states.magnet_pos, states.magnet_rot)]
-            pos, rot = np.array([p for p, _ in poses]), np.array([R for _, R in poses])
-            B_magnet = twin.field_at_sensor(pos, rot)[0] - background
-            B_achieved[reached] = [perturber.reading(b) for b in B_magnet * perturber.polarization_scale + background]
+            B_magnet = twin.field_at_sensor(*perturber.poses(states.magnet_pos, states.magnet_rot))[0] - background
+            B_achieved[reached] = perturber.readings(B_magnet * perturber.polarization_scale + background)
     result = ScanResult(alpha_y, alpha_z, perturbed=errors is not None)
     for k, (target, sol) in enumerate(zip(targets, solutions)):
         result.points.append(ScanPoint(k, target.alpha_y, target.alpha_z, r, sol.ok, sol.reason, sol.q,

@@ -24,8 +24,7 @@ from scipy.optimize import brentq
 from twin.errors import ConfigError
 from twin.field import ToolField
 
-ALPHA_Y_RANGE = (-math.pi / 2, math.pi / 2)
-ALPHA_Z_RANGE = (-math.pi, math.pi)
+ALPHA_RANGES = {"alpha_y": (-math.pi / 2, math.pi / 2), "alpha_z": (-math.pi, math.pi)}
 
 
 def direction(alpha_y, alpha_z) -> np.ndarray:
@@ -49,10 +48,10 @@ class PoseTarget:
     distance_m: float  # r, magnet centre to p
 
     def __post_init__(self) -> None:
-        lo, hi = ALPHA_Y_RANGE
+        lo, hi = ALPHA_RANGES["alpha_y"]
         if not (math.isfinite(self.alpha_y) and lo - 1e-12 <= self.alpha_y <= hi + 1e-12):
             raise ConfigError(f"alpha_y = {math.degrees(self.alpha_y):.2f} deg is outside [-90, 90] deg")
-        lo, hi = ALPHA_Z_RANGE
+        lo, hi = ALPHA_RANGES["alpha_z"]
         if not (math.isfinite(self.alpha_z) and lo - 1e-12 <= self.alpha_z <= hi + 1e-12):
             raise ConfigError(f"alpha_z = {math.degrees(self.alpha_z):.2f} deg is outside [-180, 180] deg")
         if not (math.isfinite(self.distance_m) and self.distance_m > 0):
