@@ -162,6 +162,96 @@ def cmd_scan(args) -> int:
     return 0
 
 
+def cmd_ramp(args) -> int:
+    from pathlib import Path
+
+    from twin.figures import ramp_figure
+    from twin.io import write_csv, write_json
+    from twin.ramp import ramp_summary, ramp_table, ramp_targets, run_ramp
+    from twin.scan import distance_limits, grid
+    from twin.targets import direction
+    from twin.twin import Twin
+
+    ay = grid(args.alpha_y_deg, args.alpha_y_deg, 1, "alpha_y")[0]
+    az = grid(args.alpha_z_deg, args.alpha_z_deg, 1, "alpha_z")[0]
+    if not (args.lattice_mm > 0):
+        raise MagtwinError(f"--lattice-mm must be positive, got {args.lattice_mm}")
+    twin = Twin(setup_from_args(args))
+    floor_T, ceiling_T = distance_limits(twin).field_range_T(twin.field)
+    if args.b_max_mT * 1e-3 > ceiling_T:
+        raise MagtwinError(f"--b-max-mT {args.b_max_mT:g} is more than the magnet makes with its face "
+                           f"clear of the sensor: achievable {floor_T * 1e3:.3f}-{ceiling_T * 1e3:.1f} mT")
+    targets = ramp_targets(args.b_min_mT * 1e-3, args.b_max_mT * 1e-3, args.steps, floor_T)
+    steps = run_ramp(twin, direction(ay, az), targets, lattice_m=args.lattice_mm * 1e-3)
+    summary = ramp_summary(steps)
+    if args.out:
+        out = Path(args.out)
+        write_csv(out / "ramp.csv", *ramp_table(steps))
+        ramp_figure(twin, steps, out / "ramp.png")
+        write_json(out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{summary['n_steps']} steps {summary['b_min_mT']:.2f}-{summary['b_max_mT']:.2f} mT: max error "
+              f"{summary['distance_only']['max_error_mT']:.4f} mT distance-only "
+              f"({summary['distance_only']['max_error_below_5mT_mT']:.4f} below 5 mT), "
+              f"{summary['tilt_assisted']['max_error_mT']:.5f} mT tilt-assisted"
+              + (f"; written to {args.out}" if args.out else ""))
+    return 0
+
+
+def cmd_workspace(args) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from twin.figures import workspace_figure
+    from twin.ik import PoseIK
+    from twin.io import write_json
+    from twin.scan import distance_limits
+    from twin.targets import distance_for_field
+    from twin.twin import Twin
+    from twin.workspace import dexterity_at, dexterity_slice, fibonacci_sphere, reachable_volume
+
+    for name in ("voxel_mm", "spacing_mm", "samples", "directions"):
+        if not getattr(args, name) > 0:
+            raise MagtwinError(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    twin = Twin(setup_from_args(args))
+    limits = distance_limits(twin)
+    if args.distance_mm is not None:
+        r = args.distance_mm * 1e-3
+        if not (limits.min_m <= r <= limits.max_m):
+            raise MagtwinError(f"distance {args.distance_mm:g} mm is outside {limits.min_m * 1e3:.1f}-"
+                               f"{limits.max_m * 1e3:.0f} mm")
+    else:
+        r = distance_for_field(twin.field, args.field_mT * 1e-3, limits)
+    volume = reachable_volume(twin, r, voxel_m=args.voxel_mm * 1e-3, n_samples=args.samples, seed=args.seed)
+    ik = PoseIK(twin, random_seeds=0, max_iterations=40)
+    z = args.slice_z_mm * 1e-3 if args.slice_z_mm is not None else float(twin.sensor_pos[2])
+    directions = fibonacci_sphere(args.directions)
+    sl = dexterity_slice(twin, r, z, spacing_m=args.spacing_mm * 1e-3, n_directions=args.directions, ik=ik)
+    at_sensor = dexterity_at(ik, twin.sensor_pos, r, directions)
+    summary = {"volume_m3": volume.volume_m3, "voxel_mm": args.voxel_mm, "n_samples": volume.n_samples,
+               "n_free_samples": volume.n_free, "distance_mm": r * 1e3, "n_directions": args.directions,
+               "dexterity_at_sensor": at_sensor, "slice_z_mm": z * 1e3,
+               "slice_dexterity_mean": float(np.nanmean(sl.dexterity)),
+               "slice_dexterity_max": float(np.nanmax(sl.dexterity)),
+               "slice_points": int(np.sum(~np.isnan(sl.dexterity)))}
+    if args.out:
+        out = Path(args.out)
+        workspace_figure(volume, sl, twin.sensor_pos, out / "workspace.png")
+        write_json(out / "summary.json", {**summary, "slice": {
+            "x_m": sl.x.tolist(), "y_m": sl.y.tolist(),
+            "dexterity": [[None if np.isnan(d) else d for d in row] for row in sl.dexterity]}})
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"reachable TCP volume {summary['volume_m3']:.3f} m^3 at r = {r * 1e3:.1f} mm; dexterity at the "
+              f"sensor {at_sensor:.2f}, slice z = {z * 1e3:.0f} mm mean {summary['slice_dexterity_mean']:.2f}"
+              + (f"; written to {args.out}" if args.out else ""))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="magtwin", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"magtwin {__import__('magtwin').__version__}")
@@ -193,6 +283,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write scan.csv, scan.png and summary.json here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_scan)
+
+    p = sub.add_parser("ramp", parents=[common], help="linear |B| ramp along one direction (seed paper Fig. 2C)")
+    p.add_argument("--alpha-y-deg", type=float, default=0.0, help="field direction (default 0)")
+    p.add_argument("--alpha-z-deg", type=float, default=0.0, help="field direction (default 0)")
+    p.add_argument("--b-min-mT", type=float, default=0.0, help="ramp start (default 0; 0 itself is not makeable)")
+    p.add_argument("--b-max-mT", type=float, default=10.0, help="ramp end (default 10)")
+    p.add_argument("--steps", type=int, default=20, help="number of steps (default 20)")
+    p.add_argument("--lattice-mm", type=float, default=0.5, help="robot position resolution (default 0.5)")
+    p.add_argument("--out", metavar="DIR", help="write ramp.csv, ramp.png and summary.json here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_ramp)
+
+    p = sub.add_parser("workspace", parents=[common], help="reachable TCP volume and dexterity (paper Supp. Fig. 2)")
+    amount = p.add_mutually_exclusive_group()
+    amount.add_argument("--field-mT", type=float, default=5.0, help="sets r from the on-axis |B| (default 5 mT)")
+    amount.add_argument("--distance-mm", type=float, help="TCP distance r in front of the magnet centre")
+    p.add_argument("--voxel-mm", type=float, default=50.0, help="voxel side of the volume map (default 50)")
+    p.add_argument("--samples", type=int, default=100_000, help="random configurations (default 100000)")
+    p.add_argument("--slice-z-mm", type=float, help="height of the dexterity slice (default: the sensor's)")
+    p.add_argument("--spacing-mm", type=float, default=150.0, help="dexterity slice spacing (default 150)")
+    p.add_argument("--directions", type=int, default=26, help="field directions per point (default 26)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", metavar="DIR", help="write workspace.png and summary.json here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_workspace)
     return parser
 
 

@@ -12,6 +12,20 @@ import numpy as np  # noqa: E402
 from twin.scan import ScanResult  # noqa: E402
 
 
+def save_figure(fig, path: Path | str) -> Path:
+    """Write the PNG through a temporary file in the same folder, so a failure leaves no partial image."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        fig.savefig(tmp, dpi=90, format="png")
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+        plt.close(fig)
+    return path
+
+
 def scan_figure(result: ScanResult, path: Path) -> Path:
     """Designed and achieved Bx, By, Bz over (alpha_y, alpha_z) as image panels, unreachable points marked
     with a red x, and the angular-error histogram (the seed paper's Fig. 2B)."""
@@ -57,7 +71,70 @@ def scan_figure(result: ScanResult, path: Path) -> Path:
     ax.set_xlabel("amplitude error (mT)")
     ax.set_title(f"{s['n_reachable']}/{s['n_targets']} reachable")
     fig.suptitle("octant scan" + (" (with the error model)" if result.perturbed else " (perfect twin)"))
-    path = Path(path)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
+
+
+def ramp_figure(twin, steps, path: Path) -> Path:
+    """Three panels (seed paper Fig. 2C): |B| vs r with the lattice samples, designed vs achieved |B|, error."""
+    from twin.targets import on_axis_field
+
+    r_lat = np.array([s.lattice_distance_m for s in steps])
+    target = np.array([s.target_T for s in steps]) * 1e3
+    dist_only = np.array([s.distance_only_T for s in steps]) * 1e3
+    tilt = np.array([s.tilt_assisted_T for s in steps]) * 1e3
+    r = np.linspace(r_lat.min() * 0.9, r_lat.max() * 1.05, 400)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 10), constrained_layout=True)
+    ax = axes[0]
+    ax.plot(r * 1e3, on_axis_field(twin.field, r) * 1e3, "k-", lw=1, label="exact on-axis |B|(r)")
+    for x in r_lat:
+        ax.axvline(x * 1e3, color="tab:blue", lw=0.5, alpha=0.6)
+    ax.plot(r_lat * 1e3, dist_only, "o", color="tab:blue", ms=3, label="samples on the 0.5 mm lattice")
+    ax.set_xlabel("magnet centre to sensor (mm)")
+    ax.set_ylabel("|B| (mT)")
+    ax.legend()
+    ax = axes[1]
+    ax.plot(target, target, "k--", lw=1, label="designed")
+    ax.plot(target, dist_only, "o", ms=4, label="distance only")
+    ax.plot(target, tilt, "x", ms=5, label="tilt-assisted")
+    ax.set_xlabel("designed |B| (mT)")
+    ax.set_ylabel("achieved |B| (mT)")
+    ax.legend()
+    ax = axes[2]
+    ax.plot(target, np.abs(dist_only - target), "o-", ms=4, label="distance only")
+    ax.plot(target, np.abs(tilt - target), "x-", ms=5, label="tilt-assisted")
+    ax.axhline(0.1, color="red", lw=0.8, ls=":", label="0.1 mT (paper's goal)")
+    ax.set_yscale("log")
+    ax.set_xlabel("designed |B| (mT)")
+    ax.set_ylabel("|error| (mT)")
+    ax.legend()
+    return save_figure(fig, path)
+
+
+def workspace_figure(volume, dex_slice, sensor_pos, path: Path) -> Path:
+    """Top and side views of the reachable TCP volume (fraction of voxel columns reached) and the dexterity
+    slice with the sensor marked."""
+    reached = volume.counts > 0
+    v, o = volume.voxel_m, volume.origin
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5), constrained_layout=True)
+    top = reached.mean(axis=2).T
+    ext = (o[0], o[0] + v * reached.shape[0], o[1], o[1] + v * reached.shape[1])
+    im = axes[0].imshow(top, origin="lower", extent=ext, cmap="viridis")
+    axes[0].set_title(f"reachable TCP volume {volume.volume_m3:.3f} m^3: top view\n(fraction of z voxels reached)")
+    axes[0].set_xlabel("x (m)"), axes[0].set_ylabel("y (m)")
+    fig.colorbar(im, ax=axes[0], shrink=0.8)
+    side = reached.mean(axis=1).T
+    ext = (o[0], o[0] + v * reached.shape[0], o[2], o[2] + v * reached.shape[2])
+    im = axes[1].imshow(side, origin="lower", extent=ext, cmap="viridis")
+    axes[1].set_title("side view (fraction of y voxels reached)")
+    axes[1].set_xlabel("x (m)"), axes[1].set_ylabel("z (m)")
+    fig.colorbar(im, ax=axes[1], shrink=0.8)
+    s = dex_slice
+    h = (s.x[1] - s.x[0]) / 2 if len(s.x) > 1 else 0.05
+    im = axes[2].imshow(s.dexterity.T, origin="lower", extent=(s.x[0] - h, s.x[-1] + h, s.y[0] - h, s.y[-1] + h),
+                        cmap="magma", vmin=0, vmax=1)
+    axes[2].plot(sensor_pos[0], sensor_pos[1], "c*", ms=12, label="sensor")
+    axes[2].set_title(f"dexterity at z = {s.z_m * 1e3:.0f} mm\n(fraction of field directions achieved)")
+    axes[2].set_xlabel("x (m)"), axes[2].set_ylabel("y (m)")
+    axes[2].legend(loc="upper right")
+    fig.colorbar(im, ax=axes[2], shrink=0.8)
+    return save_figure(fig, path)

@@ -1,0 +1,101 @@
+"""Workspace and dexterity of the magnet-carrying arm (seed paper, Workspace analysis, Supplementary Fig. 2).
+
+The TCP is the paper's: the point a distance r in front of the magnet centre along its axis, where an
+axis-aligned pose puts the field. Two measures:
+
+* **Reachable volume**: collision-free random configurations, batched through forward kinematics; voxels of
+  side ``voxel_m`` above the table (z > 0, where a sensor can stand) that some sample's TCP falls in, times the
+  voxel volume. A sampled lower bound that grows with ``n_samples`` (reported).
+* **Dexterity** of a point: the fraction of ``n_directions`` quasi-uniform field directions (Fibonacci sphere)
+  for which the pose IK finds a collision-free configuration with the TCP at that point. Computed exactly, by
+  IK, on a horizontal slice (default: through the sensor) and at the sensor itself. (Sampling would need
+  orders of magnitude more configurations to resolve directions per voxel.)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.collision import CollisionChecker
+from twin.errors import ConfigError
+from twin.ik import SHOULDER, PoseIK
+from twin.twin import Twin
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """n quasi-uniform unit vectors."""
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5**0.5) * i
+    rho = np.sqrt(1 - z * z)
+    return np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
+
+
+@dataclass
+class ReachableVolume:
+    origin: np.ndarray  # corner of voxel (0, 0, 0), world
+    voxel_m: float
+    counts: np.ndarray  # (nx, ny, nz) TCP samples per voxel
+    n_samples: int
+    n_free: int
+
+    @property
+    def volume_m3(self) -> float:
+        return float((self.counts > 0).sum() * self.voxel_m**3)
+
+
+@dataclass
+class DexteritySlice:
+    x: np.ndarray  # voxel centres (m)
+    y: np.ndarray
+    z_m: float
+    dexterity: np.ndarray  # (len(x), len(y)); nan outside the reach bound (not evaluated)
+
+
+def reachable_volume(twin: Twin, distance_m: float, *, voxel_m: float = 0.05, n_samples: int = 100_000,
+                     seed: int = 0, checker: CollisionChecker | None = None) -> ReachableVolume:
+    if not (voxel_m > 0 and n_samples >= 1 and distance_m > 0):
+        raise ConfigError(f"workspace needs a positive voxel, distance and sample count; got "
+                          f"{voxel_m * 1e3:g} mm, {distance_m * 1e3:g} mm, {n_samples}")
+    checker = checker or CollisionChecker(twin.assembly)
+    Q = np.random.default_rng(seed).uniform(*twin.joint_range.T, size=(n_samples, 6))
+    Q = Q[checker.free_mask(Q)]
+    _, _, magnet_pos, magnet_rot = twin.magnet_poses(Q)
+    tcp = magnet_pos + distance_m * magnet_rot[:, :, 0]
+    tcp = tcp[tcp[:, 2] > 0]
+    origin = np.floor(tcp.min(0) / voxel_m) * voxel_m
+    idx = np.floor((tcp - origin) / voxel_m).astype(int)
+    shape = tuple(idx.max(0) + 1)
+    counts = np.bincount(np.ravel_multi_index(idx.T, shape), minlength=int(np.prod(shape))).reshape(shape)
+    return ReachableVolume(origin, voxel_m, counts, n_samples, len(Q))
+
+
+def dexterity_at(ik: PoseIK, point, distance_m: float, directions: np.ndarray) -> float:
+    """Fraction of directions n for which the magnet can sit at point - r n, axis n, collision-free."""
+    point = np.asarray(point, float)
+    ok, q_prev = 0, None
+    for n in directions:
+        sol = ik.solve(point - distance_m * n, n, q_start=q_prev)
+        if sol.ok:
+            ok += 1
+            q_prev = sol.q
+    return ok / len(directions)
+
+
+def dexterity_slice(twin: Twin, distance_m: float, z_m: float, *, spacing_m: float = 0.1, n_directions: int = 26,
+                    ik: PoseIK | None = None, progress=None) -> DexteritySlice:
+    ik = ik or PoseIK(twin, random_seeds=2, max_iterations=40)
+    directions = fibonacci_sphere(n_directions)
+    bound = ik.reach_m + distance_m  # no TCP beyond this from the shoulder
+    half = np.floor(bound / spacing_m) * spacing_m
+    x = np.arange(-half, half + 1e-9, spacing_m)
+    y = x.copy()
+    dex = np.full((len(x), len(y)), np.nan)
+    cells = [(i, j) for i in range(len(x)) for j in range(len(y))
+             if np.linalg.norm([x[i], y[j], z_m] - SHOULDER) <= bound]
+    for k, (i, j) in enumerate(cells):
+        dex[i, j] = dexterity_at(ik, (x[i], y[j], z_m), distance_m, directions)
+        if progress:
+            progress(k + 1, len(cells))
+    return DexteritySlice(x, y, z_m, dex)
