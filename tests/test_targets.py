@@ -45,3 +45,34 @@ def test_unmakeable_field_names_the_range(twin):
 def test_alpha_out_of_range(ay, az):
     with pytest.raises(ConfigError, match="outside"):
         PoseTarget(np.zeros(3), np.radians(ay), np.radians(az), 0.1)
+
+
+def test_pose_for_field_makes_that_field_after_ik(rng):
+    """B vector (sensor frame) -> pose target -> IK -> the twin reads that B (turned sensor, polarity away)."""
+    from twin import SensorPose, Setup, ToolSpec, Twin
+    from twin.ik import PoseIK
+    from twin.targets import pose_for_field
+
+    t = Twin(Setup(tool=ToolSpec(polarity="away"), sensor=SensorPose(rpy_rad=(0.2, -0.1, 0.5))))
+    ik = PoseIK(t)
+    checked = 0
+    for _ in range(8):
+        B = rng.normal(size=3)
+        B *= rng.uniform(2e-3, 8e-3) / np.linalg.norm(B)
+        target = pose_for_field(B, t.sensor_pos, t.sensor_rot, t.field, distance_limits(t), t.setup.tool.sign)
+        sol = ik.solve(target.magnet_position, target.axis)
+        if not sol.ok:
+            continue
+        got = t.state(sol.q).B_sensor
+        assert np.degrees(angle_between(got, B)) < 0.01
+        assert abs(np.linalg.norm(got) - np.linalg.norm(B)) < 1e-5
+        checked += 1
+    assert checked >= 3
+
+
+@pytest.mark.parametrize("B", [(0, 0, 0), (np.nan, 0, 1e-3), (1e-3, 0)])
+def test_pose_for_field_refuses_bad_vectors(twin, B):
+    from twin.targets import pose_for_field
+
+    with pytest.raises(ConfigError, match="target field"):
+        pose_for_field(np.array(B, float), twin.sensor_pos, twin.sensor_rot, twin.field, distance_limits(twin))

@@ -95,3 +95,17 @@ def distance_for_field(field: ToolField, magnitude_T: float, limits: DistanceRan
                           f"{b_min * 1e3:.3f}-{b_max * 1e3:.1f} mT")
     return float(brentq(lambda r: on_axis_field(field, r)[0] - magnitude_T, limits.min_m, limits.max_m,
                         xtol=1e-10, rtol=1e-12))
+
+
+def pose_for_field(B_sensor_T, sensor_point, sensor_rot, field: ToolField, limits: DistanceRange,
+                   sign: int = 1) -> PoseTarget:
+    """The axis-aligned pose target that makes the field vector ``B_sensor_T`` (sensor frame, T) at the
+    sensor: n = sign * B^ (world), r from |B| on the magnet axis (exact model)."""
+    B = np.asarray(B_sensor_T, float)
+    if B.shape != (3,) or not np.all(np.isfinite(B)) or np.linalg.norm(B) == 0:
+        raise ConfigError(f"target field must be 3 finite components, not all zero; got {B * 1e3} mT")
+    B_world = np.asarray(sensor_rot, float) @ B
+    n = sign * B_world / np.linalg.norm(B_world)
+    ay, az = angles(n)
+    return PoseTarget(np.asarray(sensor_point, float), float(ay), float(az),
+                      distance_for_field(field, float(np.linalg.norm(B)), limits))
