@@ -57,8 +57,9 @@ def test_pose_for_field_makes_that_field_after_ik(rng):
     ik = PoseIK(t)
     checked = 0
     for _ in range(8):
-        B = rng.normal(size=3)
-        B *= rng.uniform(2e-3, 8e-3) / np.linalg.norm(B)
+        # directions in the reachable octant, handed over in the turned sensor's frame
+        n = direction(*rng.uniform(0.1, 1.4, 2))
+        B = t.sensor_rot.T @ (t.setup.tool.sign * rng.uniform(2e-3, 8e-3) * n)
         target = pose_for_field(B, t.sensor_pos, t.sensor_rot, t.field, distance_limits(t), t.setup.tool.sign)
         sol = ik.solve(target.magnet_position, target.axis)
         if not sol.ok:
