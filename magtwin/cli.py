@@ -10,6 +10,7 @@ import sys
 from typing import Sequence
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from twin.config import load_tool
 from twin.errors import MagtwinError
@@ -37,7 +38,7 @@ def _setup_options() -> argparse.ArgumentParser:
     g.add_argument("--hole-diameter-mm", type=float)
     g.add_argument("--polarity", choices=["toward", "away"], help="north face toward or away from the sensor")
     g.add_argument("--sensor-mm", nargs=3, type=float, metavar=("X", "Y", "Z"),
-                   help="sensor position in the world frame, mm (default 380 80 100)")
+                   help="sensor position in the world frame, mm (default: the scene's; free scene 380 80 100)")
     g.add_argument("--sensor-rpy-deg", nargs=3, type=float, metavar=("ROLL", "PITCH", "YAW"),
                    help="sensor axes relative to the world, deg (default 0 0 0)")
     g.add_argument("--background-mT", nargs=3, type=float, metavar=("BX", "BY", "BZ"),
@@ -53,10 +54,10 @@ def setup_from_args(args: argparse.Namespace) -> Setup:
     if args.polarization_T is not None and args.grade is None:
         magnet["grade"] = None
     tool = load_tool(args.tool, overrides={"magnet": magnet})
-    sensor = SensorPose(
-        position_m=tuple(np.array(args.sensor_mm) * 1e-3) if args.sensor_mm else SensorPose().position_m,
-        rpy_rad=tuple(np.radians(args.sensor_rpy_deg)) if args.sensor_rpy_deg else (0.0, 0.0, 0.0),
-    )
+    sensor = None  # the scene's own sensor site
+    if args.sensor_mm or args.sensor_rpy_deg:
+        sensor = SensorPose(position_m=tuple(np.array(args.sensor_mm) * 1e-3) if args.sensor_mm else None,
+                            rpy_rad=tuple(np.radians(args.sensor_rpy_deg)) if args.sensor_rpy_deg else (0.0, 0.0, 0.0))
     background = tuple(np.array(args.background_mT) * 1e-3) if args.background_mT else (0.0, 0.0, 0.0)
     return Setup(scene=args.scene, tool=tool, sensor=sensor, background_T=background,
                  margin_m=args.margin_mm * 1e-3)
@@ -84,7 +85,8 @@ def cmd_info(args) -> int:
             "hole_diameter_mm": tool.magnet.hole_diameter_m * 1e3 if tool.magnet.hole != "none" else None,
             "polarity": tool.polarity, "magnet_offset_mm": round(tool.magnet_offset_m * 1e3, 3),
         },
-        "sensor": {"position_m": _rounded(twin.sensor_pos), "rpy_deg": _rounded(np.degrees(setup.sensor.rpy_rad), 4)},
+        "sensor": {"position_m": _rounded(twin.sensor_pos),
+                   "rpy_deg": _rounded(np.degrees(Rotation.from_matrix(twin.sensor_rot).as_euler("xyz")), 4)},
         "margin_mm": setup.margin_m * 1e3,
     }
     if args.json:
@@ -252,6 +254,45 @@ def cmd_workspace(args) -> int:
     return 0
 
 
+SPHERES = {"octant": ((0.0, 90.0), (0.0, 90.0)), "full": ((-90.0, 90.0), (-180.0, 170.0))}
+
+
+def cmd_collisions(args) -> int:
+    from pathlib import Path
+
+    from twin.figures import collision_figure
+    from twin.io import write_csv, write_json
+    from twin.scan import collision_summary, grid, result_table, run_scan
+    from twin.twin import Twin
+
+    ay_range, az_range = SPHERES[args.sphere]
+    ay_range = tuple(args.alpha_y_deg) if args.alpha_y_deg else ay_range
+    az_range = tuple(args.alpha_z_deg) if args.alpha_z_deg else az_range
+    if args.sphere == "full" and not args.alpha_z_deg:
+        az_range = (az_range[0], 180.0 - args.step_deg)  # -180 and 180 are the same direction
+    ay, az = grid(*ay_range, args.step_deg, "alpha_y"), grid(*az_range, args.step_deg, "alpha_z")
+    twin = Twin(setup_from_args(args))
+    field_T = args.field_mT * 1e-3 if args.distance_mm is None else None
+    distance = args.distance_mm * 1e-3 if args.distance_mm is not None else None
+    result = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=ay, alpha_z=az)
+    summary = collision_summary(result)
+    summary["distance_mm"] = result.points[0].distance_m * 1e3
+    summary["scene"] = str(args.scene)
+    if args.out:
+        out = Path(args.out)
+        write_csv(out / "collisions.csv", *result_table(result))
+        collision_figure(result, summary, f"{args.scene}: axis-aligned poses at {summary['distance_mm']:.1f} mm",
+                         out / "collisions.png")
+        write_json(out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{args.scene}: {summary['n_free']} free, {summary['n_colliding']} colliding, "
+              f"{summary['n_unreachable']} unreachable of {summary['n_targets']} "
+              f"({100 * summary['free_fraction']:.0f} % free)" + (f"; written to {args.out}" if args.out else ""))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="magtwin", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"magtwin {__import__('magtwin').__version__}")
@@ -308,6 +349,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write workspace.png and summary.json here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_workspace)
+
+    p = sub.add_parser("collisions", parents=[common], help="collision map of the axis-aligned poses (paper Fig. 3A)")
+    amount = p.add_mutually_exclusive_group()
+    amount.add_argument("--field-mT", type=float, default=5.0, help="|B| at the sensor (default 5 mT)")
+    amount.add_argument("--distance-mm", type=float, help="magnet centre to sensor distance instead of |B|")
+    p.add_argument("--sphere", choices=list(SPHERES), default="octant",
+                   help="octant: alpha_y, alpha_z in [0, 90]; full: the whole sphere")
+    p.add_argument("--alpha-y-deg", nargs=2, type=float, metavar=("LO", "HI"), help="override the alpha_y range")
+    p.add_argument("--alpha-z-deg", nargs=2, type=float, metavar=("LO", "HI"), help="override the alpha_z range")
+    p.add_argument("--step-deg", type=float, default=10.0)
+    p.add_argument("--out", metavar="DIR", help="write collisions.csv, collisions.png and summary.json here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_collisions)
     return parser
 
 

@@ -52,7 +52,7 @@ def test_field_in_radians_and_with_a_turned_sensor():
     (("info", "--magnet-count", "2"), "exceeds the Ned2 payload"),
     (("field", "--joints", "0", "0", "0", "0", "0", "170"), "joint_6 = 170.00 deg is outside its range"),
     (("field", "--joints", "0", "0"), "expected 6 arguments"),
-    (("info", "--scene", "nowhere"), "unknown scene 'nowhere'; built-in scenes: free"),
+    (("info", "--scene", "nowhere"), "unknown scene 'nowhere'; built-in scenes: confocal, cryostat, free"),
     (("info", "--tool", "/nonexistent.toml"), "file not found"),
 ])
 def test_bad_input_gives_one_clear_line(args, says):

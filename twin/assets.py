@@ -27,14 +27,19 @@ def asset(*parts: str) -> Path:
 
 
 def scene_path(scene: str | Path) -> Path:
-    """A built-in scene by name (``free``) or a path to a scene XML."""
+    """A built-in scene by name (``free``, ``cryostat``, ``confocal``), an imported one, or a path to a scene XML."""
     as_path = Path(scene)
     if as_path.suffix == ".xml":
         if not as_path.is_file():
             raise AssetError(f"scene file {as_path} does not exist")
         return as_path.resolve()
-    path = assets_dir() / "scenes" / f"{scene}.xml"
-    if not path.is_file():
-        known = sorted(p.stem for p in (assets_dir() / "scenes").glob("*.xml"))
-        raise AssetError(f"unknown scene {scene!r}; built-in scenes: {', '.join(known)} (or a path to a .xml)")
-    return path
+    from twin.scenes import user_scenes_dir
+
+    for folder in (assets_dir() / "scenes", user_scenes_dir()):
+        path = folder / f"{scene}.xml"
+        if path.is_file():
+            return path
+    known = sorted(p.stem for p in (assets_dir() / "scenes").glob("*.xml"))
+    users = sorted(p.stem for p in user_scenes_dir().glob("*.xml")) if user_scenes_dir().is_dir() else []
+    raise AssetError(f"unknown scene {scene!r}; built-in scenes: {', '.join(known)}"
+                     + (f"; imported: {', '.join(users)}" if users else "") + " (or a path to a .xml)")

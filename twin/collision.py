@@ -25,6 +25,7 @@ class Contact:
     body2: str
     distance_m: float  # signed: negative = penetration
     self_collision: bool
+    scene_part: str | None = None  # the non-robot geom of a robot-scene contact
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,9 @@ class CollisionChecker:
             key = tuple(sorted((c.geom1, c.geom2)))
             if key not in contacts or c.dist < contacts[key].distance_m:
                 g1, g2 = key
+                both = bool(self._is_robot[g1] and self._is_robot[g2])
+                scene = None if both else m.geom(g2 if self._is_robot[g1] else g1).name
                 contacts[key] = Contact(m.geom(g1).name, m.geom(g2).name, m.body(m.geom_bodyid[g1]).name,
-                                        m.body(m.geom_bodyid[g2]).name, float(c.dist),
-                                        bool(self._is_robot[g1] and self._is_robot[g2]))
+                                        m.body(m.geom_bodyid[g2]).name, float(c.dist), both, scene)
         ordered = sorted(contacts.values(), key=lambda c: c.distance_m)
         return CollisionReport(free=not ordered, contacts=ordered)

@@ -138,3 +138,32 @@ def workspace_figure(volume, dex_slice, sensor_pos, path: Path) -> Path:
     axes[2].legend(loc="upper right")
     fig.colorbar(im, ax=axes[2], shrink=0.8)
     return save_figure(fig, path)
+
+
+def collision_figure(result, summary: dict, title: str, path: Path) -> Path:
+    """Fig. 3A: each (alpha_y, alpha_z) target free (blue), colliding (red) or unreachable (grey)."""
+    from matplotlib.colors import ListedColormap
+
+    from twin.scan import COLLIDING
+
+    ay, az = np.degrees(result.alpha_y), np.degrees(result.alpha_z)
+    status = np.full((len(ay), len(az)), np.nan)
+    index = {(round(float(a), 9), round(float(b), 9)): (i, j) for i, a in enumerate(result.alpha_y)
+             for j, b in enumerate(result.alpha_z)}
+    for p in result.points:
+        i, j = index[(round(p.alpha_y, 9), round(p.alpha_z, 9))]
+        status[i, j] = 0 if p.reachable else (1 if p.reason in COLLIDING else 2)
+    hz = (az[1] - az[0]) / 2 if len(az) > 1 else 0.5
+    hy = (ay[1] - ay[0]) / 2 if len(ay) > 1 else 0.5
+    fig, ax = plt.subplots(figsize=(7 + 0.05 * len(az), 5.5), constrained_layout=True)
+    cmap = ListedColormap(["tab:blue", "tab:red", "0.75"])
+    ax.imshow(status, cmap=cmap, vmin=-0.5, vmax=2.5, extent=(az[0] - hz, az[-1] + hz, ay[-1] + hy, ay[0] - hy),
+              aspect="auto")
+    ax.set_xlabel("alpha_z (deg)")
+    ax.set_ylabel("alpha_y (deg)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:red", "0.75")]
+    ax.legend(handles, [f"free {summary['n_free']}", f"colliding {summary['n_colliding']}",
+                        f"unreachable {summary['n_unreachable']}"], loc="upper left", bbox_to_anchor=(1.01, 1))
+    hits = ", ".join(f"{k} {v}" for k, v in list(summary["colliding_with"].items())[:4])
+    ax.set_title(f"{title}\ncolliding with: {hits or 'nothing'}", fontsize=10)
+    return save_figure(fig, path)

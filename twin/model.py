@@ -57,16 +57,22 @@ def tool_spec(tool: ToolSpec) -> mujoco.MjSpec:
 
 
 def _place_sensor(spec: mujoco.MjSpec, setup: Setup) -> None:
-    mount = spec.body("sensor_mount")
-    if mount is None:
-        return  # scene without a sensor mount: the sensor site is where the scene puts it
-    mount.pos = list(setup.sensor.position_m)
-    mount.quat = list(wxyz_from_matrix(setup.sensor.rotation))
+    """Move the sensor to the setup's pose: its mount (with the board and post) where the scene has one, the
+    site alone otherwise (lab scenes put it at the sample)."""
+    if setup.sensor is None:
+        return
+    frame = spec.body("sensor_mount") or spec.site(SENSOR_SITE)
+    if frame is None:
+        return
+    if setup.sensor.position_m is not None:
+        frame.pos = list(setup.sensor.position_m)
+    frame.quat = list(wxyz_from_matrix(setup.sensor.rotation))
     post = spec.geom("sensor_post")
-    if post is not None:
+    if post is not None and spec.body("sensor_mount") is not None:
         # The post stands on the table under the board and stops 2.6 mm below the chip (board thickness).
-        top = setup.sensor.position_m[2] - 0.0026
-        post.pos = [setup.sensor.position_m[0], setup.sensor.position_m[1], top / 2]
+        x, y, z = frame.pos
+        top = z - 0.0026
+        post.pos = [x, y, top / 2]
         post.size = [post.size[0], max(top / 2, 1e-4), 0]
 
 

@@ -65,6 +65,8 @@ class ScanPoint:
     q: np.ndarray
     B_design: np.ndarray  # sensor frame, T
     B_achieved: np.ndarray  # sensor frame, T (nan when unreachable)
+    detail: str = ""  # why not, in words (the contacts of a colliding pose)
+    contacts: tuple = ()  # twin.collision.Contact of the first colliding solution
 
     @property
     def angle_error_rad(self) -> float:
@@ -115,6 +117,32 @@ def result_table(result: ScanResult) -> tuple[list[str], list[list]]:
                      *np.round(q, 8), *np.round(p.B_design * 1e3, 6), *np.round(p.B_achieved * 1e3, 6),
                      round(np.degrees(p.angle_error_rad), 6), round(p.amplitude_error_T * 1e3, 6)])
     return TABLE_HEADER, rows
+
+
+COLLIDING = ("scene_collision", "self_collision")
+
+
+def collision_summary(result: ScanResult) -> dict:
+    """Fig. 3A counts: free (a collision-free IK solution), colliding (solutions exist, all collide), or
+    unreachable (no kinematic solution), and which scene components the colliding poses hit."""
+    colliding = [p for p in result.points if p.reason in COLLIDING]
+    hits: dict[str, int] = {}
+    for p in colliding:
+        for comp in {_component(c) for c in p.contacts}:
+            hits[comp] = hits.get(comp, 0) + 1
+    n = len(result.points)
+    n_free = sum(p.reachable for p in result.points)
+    return {"n_targets": n, "n_free": n_free, "n_colliding": len(colliding),
+            "n_unreachable": n - n_free - len(colliding), "free_fraction": n_free / n if n else 0.0,
+            "colliding_with": dict(sorted(hits.items(), key=lambda kv: -kv[1]))}
+
+
+def _component(contact) -> str:
+    """The scene-side part of a contact, without its coacd part index (``objective_0`` -> ``objective``)."""
+    if contact.self_collision:
+        return "robot itself"
+    head, _, tail = contact.scene_part.rpartition("_")
+    return head if tail.isdigit() and head else contact.scene_part
 
 
 def distance_limits(twin: Twin) -> DistanceRange:
@@ -190,6 +218,7 @@ def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | No
             B_achieved[reached] = perturber.readings(B_magnet * perturber.polarization_scale + background)
     result = ScanResult(alpha_y, alpha_z, perturbed=errors is not None)
     for k, (target, sol) in enumerate(zip(targets, solutions)):
+        contacts = tuple(sol.collision.contacts) if (sol.collision and not sol.ok) else ()
         result.points.append(ScanPoint(k, target.alpha_y, target.alpha_z, r, sol.ok, sol.reason, sol.q,
-                                       B_design[k], B_achieved[k]))
+                                       B_design[k], B_achieved[k], sol.detail, contacts))
     return result

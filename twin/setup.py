@@ -19,15 +19,16 @@ DEFAULT_MARGIN_M = 0.005
 class SensorPose:
     """Pose of the sensor frame (Hall chip axes) in the world frame (robot base)."""
 
-    position_m: tuple[float, float, float] = DEFAULT_SENSOR_POSITION_M
+    position_m: tuple[float, float, float] | None = DEFAULT_SENSOR_POSITION_M  # None: keep the scene's
     rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        values = tuple(self.position_m) + tuple(self.rpy_rad)
-        if len(values) != 6 or not all(math.isfinite(v) for v in values):
+        position = () if self.position_m is None else tuple(self.position_m)
+        values = position + tuple(self.rpy_rad)
+        if len(values) != len(position) + 3 or len(position) not in (0, 3) or not all(math.isfinite(v) for v in values):
             raise ConfigError(f"sensor pose needs 3 finite coordinates and 3 finite angles, got "
                               f"position {self.position_m}, rpy {self.rpy_rad}")
-        if self.position_m[2] <= 0:
+        if position and position[2] <= 0:
             raise ConfigError(f"sensor z must be above the table (z > 0 m), got {self.position_m[2]} m")
 
     @property
@@ -39,7 +40,7 @@ class SensorPose:
 class Setup:
     scene: str | Path = "free"
     tool: ToolSpec = field(default_factory=ToolSpec)
-    sensor: SensorPose = field(default_factory=SensorPose)
+    sensor: SensorPose | None = None  # None: where the scene puts its ``sensor`` site
     background_T: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world frame
     margin_m: float = DEFAULT_MARGIN_M  # collision safety margin on every robot and tool geom
 
