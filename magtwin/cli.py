@@ -293,6 +293,74 @@ def cmd_collisions(args) -> int:
     return 0
 
 
+def _targets_grid(args):
+    """(alpha_y, alpha_z) grids from --targets octant|full or a CSV with alpha_y_deg, alpha_z_deg columns."""
+    from twin.scan import grid
+
+    if args.targets in SPHERES:
+        (ay0, ay1), (az0, az1) = SPHERES[args.targets]
+        return grid(ay0, ay1, args.step_deg, "alpha_y"), grid(az0, az1, args.step_deg, "alpha_z"), None
+    import csv
+    from pathlib import Path
+
+    path = Path(args.targets)
+    if not path.is_file():
+        raise MagtwinError(f"--targets must be octant, full or a CSV file; {path} does not exist")
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows or not {"alpha_y_deg", "alpha_z_deg"} <= set(rows[0]):
+        raise MagtwinError(f"{path}: needs columns alpha_y_deg and alpha_z_deg (one target per row)")
+    try:
+        pairs = [(float(r["alpha_y_deg"]), float(r["alpha_z_deg"])) for r in rows]
+    except ValueError as err:
+        raise MagtwinError(f"{path}: {err}") from None
+    return None, None, pairs
+
+
+def cmd_plan(args) -> int:
+    from twin.scan import grid, run_scan
+    from twin.sequence import plan_sequence
+    from twin.twin import Twin
+
+    ay, az, pairs = _targets_grid(args)
+    twin = Twin(setup_from_args(args))
+    field_T = args.field_mT * 1e-3 if args.distance_mm is None else None
+    distance = args.distance_mm * 1e-3 if args.distance_mm is not None else None
+    if pairs is None:
+        scan = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=ay, alpha_z=az)
+    else:  # each listed target as a 1 x 1 grid, in file order
+        from twin.scan import ScanResult
+
+        scan = ScanResult(np.array([]), np.array([]))
+        for k, (y, z) in enumerate(pairs):
+            one = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=grid(y, y, 1, "alpha_y"),
+                           alpha_z=grid(z, z, 1, "alpha_z"))
+            one.points[0].order = k
+            scan.points.append(one.points[0])
+    plan = plan_sequence(twin, scan, planner=args.planner, timeout_s=args.timeout_s)
+    plan.save(args.out)
+    duration = plan.waypoints[-1]["t_s"]
+    print(f"{len(plan.waypoints) - 1} targets planned ({len(plan.skipped)} skipped), {duration:.1f} s of motion; "
+          f"written to {args.out}")
+    return 0
+
+
+def cmd_scene_import(args) -> int:
+    import warnings
+
+    from twin.scenes import import_scene
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = import_scene(args.mesh, args.name, args.units, args.pose, args.sample)
+    for w in caught:
+        print(f"magtwin scene import: warning: {w.message}", file=sys.stderr)
+    print(f"scene {args.name!r}: {result.n_parts} convex parts"
+          f" ({'from the cache' if result.cache_hit else 'decomposed with coacd'}), written to {result.path}; "
+          f"use --scene {args.name}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="magtwin", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"magtwin {__import__('magtwin').__version__}")
@@ -362,6 +430,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write collisions.csv, collisions.png and summary.json here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_collisions)
+
+    p = sub.add_parser("plan", parents=[common], help="plan collision-free motion through a sequence of targets")
+    p.add_argument("--targets", default="octant", help="octant, full, or a CSV with alpha_y_deg, alpha_z_deg")
+    amount = p.add_mutually_exclusive_group()
+    amount.add_argument("--field-mT", type=float, default=5.0, help="|B| at the sensor (default 5 mT)")
+    amount.add_argument("--distance-mm", type=float)
+    p.add_argument("--step-deg", type=float, default=10.0, help="grid step for octant/full (default 10)")
+    p.add_argument("--planner", choices=["RRTConnect", "LBKPIECE1"], default="RRTConnect")
+    p.add_argument("--timeout-s", type=float, default=1.0, help="planning time per motion (default 1)")
+    p.add_argument("--out", required=True, metavar="PLAN.json")
+    p.set_defaults(func=cmd_plan)
+
+    scene = sub.add_parser("scene", help="manage scenes").add_subparsers(dest="scene_command", required=True,
+                                                                          parser_class=_Parser)
+    p = scene.add_parser("import", help="import your own setup from a mesh (convex decomposition with coacd)")
+    p.add_argument("mesh", help="mesh file: .stl, .obj or .ply")
+    p.add_argument("--name", required=True, help="scene name for --scene NAME")
+    p.add_argument("--units", choices=["mm", "m"], required=True, help="units of the mesh file")
+    p.add_argument("--pose", nargs=6, type=float, default=(0, 0, 0, 0, 0, 0),
+                   metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+                   help="mesh placement relative to the robot base: position in --units, angles in deg")
+    p.add_argument("--sample", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"),
+                   help="sensor (sample) position in the world frame, in --units")
+    p.set_defaults(func=cmd_scene_import)
     return parser
 
 

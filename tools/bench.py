@@ -75,14 +75,14 @@ def field_throughput(n: int = 10_000, repeats: int = 7) -> dict:
     return out
 
 
-def collision_rate(n: int = 10_000, repeats: int = 5) -> dict:
+def collision_rate(n: int = 10_000, repeats: int = 5, scene: str = "free") -> dict:
     """Configurations per second through the twin's collision check vs a bare mj_kinematics + mj_collision
     loop on the same model and configurations."""
     import mujoco
 
-    from twin import CollisionChecker, Twin
+    from twin import CollisionChecker, Setup, Twin
 
-    twin = Twin()
+    twin = Twin(Setup(scene=scene))
     checker = CollisionChecker(twin.assembly)
     model, data = twin.model, mujoco.MjData(twin.model)
     Q = np.random.default_rng(0).uniform(*twin.joint_range.T, size=(n, 6))
@@ -99,6 +99,46 @@ def collision_rate(n: int = 10_000, repeats: int = 5) -> dict:
 
     out = _side_by_side(n, lambda: checker.free_mask(Q), bare_fn, repeats)
     out["free_fraction"] = float(checker.free_mask(Q).mean())
+    out["scene"] = scene
+    out["ngeom"] = int(model.ngeom)
+    return out
+
+
+def collision_rate_confocal() -> dict:
+    return collision_rate(scene="confocal")
+
+
+def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
+    """200 random pairs of free configurations in the confocal scene, planned by each planner (in process,
+    with simplification and dense re-validation). Baseline: the bare collision checks the problems need
+    (straight-line validity of each pair), to put the times in scale."""
+    from twin import CollisionChecker, Setup, Twin
+    from twin.planning import PLANNERS, first_collision, plan_path
+
+    twin = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(twin.assembly)
+    rng = np.random.default_rng(7)
+    lo, hi = twin.joint_range.T
+    configs = []
+    while len(configs) < 2 * n:
+        q = rng.uniform(lo, hi)
+        if checker.is_free(q):
+            configs.append(q)
+    pairs = list(zip(configs[::2], configs[1::2]))
+    t0 = time.perf_counter()
+    straight = np.array([first_collision(checker, np.stack(p)) is None for p in pairs])
+    straight_ms = (time.perf_counter() - t0) / n * 1e3
+    out = {"n": n, "timeout_s": timeout_s, "straight_line_free": int(straight.sum()),
+           "straight_line_check_mean_ms": straight_ms}
+    for planner in PLANNERS:
+        ms, ok = [], 0
+        for a, b in pairs:
+            r = plan_path(checker, twin.joint_range, a, b, planner, timeout_s)
+            ms.append(r.planning_time_s * 1e3)
+            ok += r.ok and r.planning_time_s <= timeout_s * 1.05
+        ms = np.array(ms)
+        out[planner] = {"success_rate": ok / n, "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+                        "median_ms_when_the_straight_line_collides": float(np.median(ms[~straight]))}
     return out
 
 
@@ -189,8 +229,10 @@ def scan_time(step_deg: float = 5.0) -> dict:
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "field_throughput": field_throughput,
     "collision_rate": collision_rate,
+    "collision_rate_confocal": collision_rate_confocal,
     "ik_success": ik_success,
     "scan_time": scan_time,
+    "plan_time": plan_time,
 }
 
 

@@ -1,0 +1,86 @@
+"""OMPL planning: paths are collision-free when re-checked densely, timing respects the Ned2 limits."""
+import numpy as np
+import pytest
+
+from twin import CollisionChecker, Setup, Twin
+from twin.planning import (ACCELERATION_LIMITS, MAX_STEP_RAD, VELOCITY_LIMITS, PlannerProcess, densify,
+                           first_collision, plan_path, time_parameterize)
+
+
+def _free_configs(twin, checker, rng, n):
+    lo, hi = twin.joint_range.T
+    out = []
+    while len(out) < n:
+        q = rng.uniform(lo, hi)
+        if checker.is_free(q):
+            out.append(q)
+    return out
+
+
+@pytest.mark.parametrize("scene, planner", [("confocal", "RRTConnect"), ("cryostat", "RRTConnect"),
+                                            ("confocal", "LBKPIECE1")])
+def test_random_problems_give_densely_valid_paths(scene, planner, rng):
+    t = Twin(Setup(scene=scene))
+    checker = CollisionChecker(t.assembly)
+    verify = CollisionChecker(Twin(Setup(scene=scene)).assembly)  # independent model and data
+    problems = []  # pairs whose straight segment collides, so the planner has work to do
+    while len(problems) < 10:
+        a, b = _free_configs(t, checker, rng, 2)
+        if first_collision(checker, np.stack([a, b])) is not None:
+            problems.append((a, b))
+    solved = planned = 0
+    for a, b in problems:
+        r = plan_path(checker, t.joint_range, a, b, planner, timeout_s=1.0)
+        if not r.ok:
+            continue
+        solved += 1
+        planned += len(r.path) > 2
+        np.testing.assert_allclose(r.path[0], a)
+        np.testing.assert_allclose(r.path[-1], b)
+        dense = densify(r.path, MAX_STEP_RAD)
+        assert np.max(np.abs(np.diff(dense, axis=0))) <= MAX_STEP_RAD + 1e-12
+        assert verify.free_mask(dense).all()
+        assert np.all(dense >= t.joint_range[:, 0] - 1e-9) and np.all(dense <= t.joint_range[:, 1] + 1e-9)
+    assert solved >= 9
+    assert planned == solved  # every solved problem went around an obstacle
+
+
+def test_densify_bounds_the_joint_step():
+    path = np.array([[0, 0, 0, 0, 0, 0], [0.1, -0.05, 0, 0, 0, 0.3], [0.1, 0, 0, 0, 0, 0]])
+    d = densify(path, 0.01)
+    assert np.max(np.abs(np.diff(d, axis=0))) <= 0.01 + 1e-12
+    np.testing.assert_allclose(d[0], path[0])
+    np.testing.assert_allclose(d[-1], path[-1])
+    assert any(np.allclose(row, path[1]) for row in d)  # via-points kept
+
+
+def test_time_parameterisation_respects_velocity_and_acceleration(rng):
+    path = np.cumsum(rng.normal(scale=0.4, size=(5, 6)), axis=0)
+    traj = time_parameterize(path)
+    t = np.linspace(0, traj.duration_s, 20001)
+    q = traj.sample(t)
+    dt = t[1] - t[0]
+    v = np.diff(q, axis=0) / dt
+    a = np.diff(v, axis=0) / dt
+    assert np.all(np.abs(v).max(0) <= VELOCITY_LIMITS * 1.001)
+    assert np.all(np.abs(a).max(0) <= ACCELERATION_LIMITS * 1.02)
+    assert np.any(np.abs(v).max(0) >= VELOCITY_LIMITS * 0.95) or np.any(np.abs(a).max(0) >= ACCELERATION_LIMITS * 0.9)
+    np.testing.assert_allclose(traj.sample(traj.times), path, atol=1e-9)  # stops exactly at the via-points
+
+
+def test_colliding_start_is_named():
+    t = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(t.assembly)
+    r = plan_path(checker, t.joint_range, [0, -1.5, 0, 0, 0, 0], [0, 0.5, -1.25, 0, 0, 0])
+    assert not r.ok and "start configuration collides" in r.reason and "table" in r.reason
+
+
+def test_planner_process_plans_off_the_caller(rng):
+    setup = Setup(scene="confocal")
+    t = Twin(setup)
+    checker = CollisionChecker(t.assembly)
+    a, b = _free_configs(t, checker, rng, 2)
+    with PlannerProcess(setup) as worker:
+        r = worker.plan(a, b, timeout_s=1.0)
+    assert r.ok
+    assert checker.free_mask(densify(r.path)).all()

@@ -1,0 +1,118 @@
+"""Built-in lab scenes and the import of a user's mesh."""
+import json
+import subprocess
+import sys
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from twin import Setup, Twin
+from twin.assets import asset
+from twin.scan import collision_summary, grid, run_scan
+from twin.scenes import SceneError, import_scene
+
+HOME = np.array([0, 0.5, -1.25, 0, 0, 0])
+
+
+@pytest.mark.parametrize("scene", ["free", "cryostat", "confocal"])
+def test_scene_loads_standalone_and_home_is_free(scene):
+    m = mujoco.MjModel.from_xml_path(str(asset("scenes", f"{scene}.xml")))
+    assert m.njnt == 6 and m.site("sensor").id >= 0
+    from twin import CollisionChecker
+
+    t = Twin(Setup(scene=scene))
+    assert CollisionChecker(t.assembly).check(HOME).free
+    if scene != "free":
+        meta = json.loads(asset("scenes", f"{scene}.json").read_text())
+        np.testing.assert_allclose(t.sensor_pos, meta["sample_point_m"], atol=1e-6)
+        n_mesh = sum(1 for g in range(t.model.ngeom) if t.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH)
+        assert n_mesh == meta["n_parts"]
+
+
+def _octant(scene, az):
+    t = Twin(Setup(scene=scene))
+    return collision_summary(run_scan(t, field_T=5e-3, alpha_y=grid(0, 90, 15, "alpha_y"),
+                                      alpha_z=grid(*az, 15, "alpha_z")))
+
+
+def test_confocal_genuinely_constrains():
+    s = _octant("confocal", (0, 90))
+    assert s["free_fraction"] < 0.7, s
+    assert s["n_free"] > 0
+    assert s["n_colliding"] >= 0.25 * s["n_targets"]
+    assert "objective" in s["colliding_with"] or "microscope" in s["colliding_with"]
+
+
+def test_cryostat_top_back_octant_is_mostly_free():
+    s = _octant("cryostat", (90, 180))  # -Bx, +By, -Bz: the paper's free octant
+    assert s["free_fraction"] >= 0.7, s
+    assert s["n_colliding"] <= 0.1 * s["n_targets"]
+
+
+@pytest.fixture
+def home(tmp_path, monkeypatch):
+    monkeypatch.setenv("MAGTWIN_HOME", str(tmp_path / "home"))
+    return tmp_path
+
+
+def _ring(path, **kw):
+    trimesh.creation.annulus(r_min=40, r_max=60, height=20, sections=48).export(path)
+    return path
+
+
+def test_ring_keeps_its_hole_and_second_import_hits_the_cache(home):
+    mesh = _ring(home / "ring.stl")
+    first = import_scene(mesh, "ring", "mm", (300, 0, 60, 0, 0, 0), (300, 0, 150))
+    again = import_scene(mesh, "ring", "mm", (300, 0, 60, 0, 0, 0), (300, 0, 150))
+    assert not first.cache_hit and again.cache_hit and again.n_parts == first.n_parts > 1
+
+    def contacts_of_probe(center):
+        spec = mujoco.MjSpec.from_file(str(first.path))
+        body = spec.worldbody.add_body(name="probe", pos=list(center))
+        body.add_freejoint()
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.015, 0, 0])
+        m = spec.compile()
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        probe = m.body("probe").id
+        return [c for c in d.contact[: d.ncon] if probe in (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2])]
+
+    assert contacts_of_probe((0.30, 0.0, 0.06)) == []  # a 3 cm ball in the 8 cm bore: the hole stayed open
+    assert contacts_of_probe((0.35, 0.0, 0.06)) != []  # in the wall
+    # and the scene works by name
+    assert Twin(Setup(scene="ring")).sensor_pos[2] == pytest.approx(0.15)
+
+
+def test_bad_meshes_give_clear_errors_and_write_nothing(home):
+    (home / "junk.stl").write_text("solid junk\nnot an stl\n")
+    (home / "notes.txt").write_text("hello")
+    for path, says in ((home / "missing.stl", "does not exist"), (home / "junk.stl", "no triangles"),
+                       (home / "notes.txt", "unsupported format")):
+        with pytest.raises(SceneError, match=says):
+            import_scene(path, "bad", "mm", (0, 0, 0, 0, 0, 0), (300, 0, 100))
+    assert not (home / "home" / "scenes" / "bad.xml").exists()
+    with pytest.raises(SceneError, match="units"):
+        import_scene(_ring(home / "r.stl"), "bad", "inch", (0, 0, 0, 0, 0, 0), (300, 0, 100))
+
+
+def test_wrong_units_warn(home):
+    mesh = _ring(home / "ring.stl")  # 120 mm across, declared as metres
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        import_scene(mesh, "big", "m", (0, 0, 0, 0, 0, 0), (0.3, 0, 0.2))
+    assert any("is it in mm" in str(w.message) for w in caught)
+
+
+def test_scene_import_cli(home):
+    mesh = _ring(home / "ring.stl")
+    p = subprocess.run([sys.executable, "-m", "magtwin", "scene", "import", str(mesh), "--name", "ring", "--units",
+                        "mm", "--pose", "300", "0", "60", "0", "0", "0", "--sample", "300", "0", "150"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "--scene ring" in p.stdout
+    p = subprocess.run([sys.executable, "-m", "magtwin", "scene", "import", str(home / "nope.stl"), "--name", "x",
+                        "--units", "mm", "--sample", "0", "0", "1"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "does not exist" in p.stderr and len(p.stderr.strip().splitlines()) == 1
