@@ -361,6 +361,56 @@ def cmd_scene_import(args) -> int:
     return 0
 
 
+def cmd_design(args) -> int:
+    from pathlib import Path
+
+    from twin.design_run import ORDER, run_design
+    from twin.figures import design_figure
+    from twin.io import write_csv, write_json
+    from twin.scan import grid
+    from twin.sequence import plan_sequence
+    from twin.twin import Twin
+
+    (ay0, ay1), (az0, az1) = SPHERES[args.sphere]
+    if args.sphere == "full":
+        az1 = 180.0 - args.step_deg
+    ay, az = grid(ay0, ay1, args.step_deg, "alpha_y"), grid(az0, az1, args.step_deg, "alpha_z")
+    twin = Twin(setup_from_args(args))
+    methods = ORDER if args.method == "auto" else (args.method,)
+    from twin.design import FieldDesigner
+
+    designer = FieldDesigner(twin)
+    designer.validate_target(np.array([args.field_mT * 1e-3, 0, 0]))  # refuse an unmakeable |B| before the grid
+    result = run_design(twin, args.field_mT * 1e-3, ay, az, methods, designer)
+    summary = result.summary()
+    summary["scene"] = str(args.scene)
+    if args.out:
+        out = Path(args.out)
+        header = ["alpha_y_deg", "alpha_z_deg", "method", "ok", "similarity", "angle_error_deg", "amplitude_error_mT",
+                  "clearance_mm", *[f"q{i}_rad" for i in range(1, 7)], "bx_target_mT", "by_target_mT", "bz_target_mT",
+                  "bx_mT", "by_mT", "bz_mT", "reason"]
+        rows = []
+        for p in result.points:
+            d = p.auto
+            q = d.q if d.ok else np.full(6, np.nan)
+            rows.append([round(np.degrees(p.alpha_y), 6), round(np.degrees(p.alpha_z), 6), d.method, int(d.ok),
+                         round(d.similarity, 6), round(np.degrees(d.angle_error_rad), 6),
+                         round(d.amplitude_error_T * 1e3, 6), round(d.clearance_m * 1e3, 3), *np.round(q, 8),
+                         *np.round(d.B_target * 1e3, 6), *np.round(d.B_achieved * 1e3, 6), d.reason or ""])
+        write_csv(out / "design.csv", header, rows)
+        design_figure(result, out / "design.png", title=f"{args.scene} at {args.field_mT:g} mT")
+        plan = plan_sequence(twin, result.stops(), planner=args.planner)
+        plan.save(out / "plan.json")
+        summary["plan_waypoints"] = len(plan.waypoints) - 1
+        write_json(out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        cov = ", ".join(f"{m} {100 * v:.0f} %" for m, v in summary["coverage"].items())
+        print(f"{args.scene}: coverage (S >= 0.95, <= 1 deg) {cov}" + (f"; written to {args.out}" if args.out else ""))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="magtwin", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"magtwin {__import__('magtwin').__version__}")
@@ -441,6 +491,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout-s", type=float, default=1.0, help="planning time per motion (default 1)")
     p.add_argument("--out", required=True, metavar="PLAN.json")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("design", parents=[common], help="collision-free field design over the sphere (Fig. 3B-E and beyond)")
+    p.add_argument("--sphere", choices=list(SPHERES), default="octant")
+    p.add_argument("--field-mT", type=float, default=5.0, help="|B| at the sensor (default 5 mT)")
+    p.add_argument("--method", choices=["axis", "replace", "field-ik", "auto"], default="auto",
+                   help="auto runs every method and takes, per target, the first within tolerance")
+    p.add_argument("--step-deg", type=float, default=10.0)
+    p.add_argument("--planner", choices=["RRTConnect", "LBKPIECE1"], default="RRTConnect")
+    p.add_argument("--out", metavar="DIR", help="write design.csv, design.png, plan.json and summary.json here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_design)
 
     scene = sub.add_parser("scene", help="manage scenes").add_subparsers(dest="scene_command", required=True,
                                                                           parser_class=_Parser)

@@ -226,6 +226,46 @@ def scan_time(step_deg: float = 5.0) -> dict:
             "n_reachable": result.summary()["n_reachable"]}
 
 
+def design_time(n: int = 12) -> dict:
+    """Seconds per target for each design method on n octant targets in the confocal scene; baseline: the
+    plain axis-aligned pose IK of the same targets (what the paper's pipeline starts from)."""
+    from twin import Setup, Twin
+    from twin.design import FieldDesigner
+    from twin.targets import direction
+
+    twin = Twin(Setup(scene="confocal"))
+    fd = FieldDesigner(twin)
+    rng = np.random.default_rng(3)
+    targets = [5e-3 * direction(*rng.uniform(0, np.pi / 2, 2)) for _ in range(n)]
+    out = {"n": n, "scene": "confocal"}
+    for method in ("axis", "replace", "field-ik", "auto"):
+        times, ok = [], 0
+        for B in targets:
+            t0 = time.perf_counter()
+            ok += fd.design(method, B).within_tolerance
+            times.append(time.perf_counter() - t0)
+        out[method] = {"median_s": float(np.median(times)), "max_s": float(np.max(times)), "within_tolerance": ok / n}
+    return out
+
+
+def coverage(step_deg: float = 15.0) -> dict:
+    """Octant coverage (S >= 0.95, <= 1 deg) per method and for auto, in both lab scenes (the cryostat in its
+    free top/back octant and in the +x +y -z one)."""
+    from twin import Setup, Twin
+    from twin.design_run import run_design
+    from twin.scan import grid
+
+    out = {"step_deg": step_deg, "field_mT": 5.0}
+    for scene, az in (("confocal", (0, 90)), ("cryostat", (90, 180)), ("cryostat", (0, 90))):
+        twin = Twin(Setup(scene=scene))
+        t0 = time.perf_counter()
+        res = run_design(twin, 5e-3, grid(0, 90, step_deg, "alpha_y"), grid(*az, step_deg, "alpha_z"))
+        s = res.summary()
+        s["seconds"] = time.perf_counter() - t0
+        out[f"{scene} az {az[0]}-{az[1]}"] = s
+    return out
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "field_throughput": field_throughput,
     "collision_rate": collision_rate,
@@ -233,6 +273,8 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "ik_success": ik_success,
     "scan_time": scan_time,
     "plan_time": plan_time,
+    "design_time": design_time,
+    "coverage": coverage,
 }
 
 

@@ -167,3 +167,36 @@ def collision_figure(result, summary: dict, title: str, path: Path) -> Path:
     hits = ", ".join(f"{k} {v}" for k, v in list(summary["colliding_with"].items())[:4])
     ax.set_title(f"{title}\ncolliding with: {hits or 'nothing'}", fontsize=10)
     return save_figure(fig, path)
+
+
+def design_figure(result, path: Path, title: str = "") -> Path:
+    """Next to each other: the plain axis-aligned collision map and the designed coverage (method per target)."""
+    from matplotlib.colors import ListedColormap
+
+    ay, az = np.degrees(result.alpha_y), np.degrees(result.alpha_z)
+    index = {(round(float(a), 9), round(float(b), 9)): (i, j) for i, a in enumerate(result.alpha_y)
+             for j, b in enumerate(result.alpha_z)}
+    names = ["axis", "field-ik", "replace", "none"]
+    axis_map = np.full((len(ay), len(az)), np.nan)
+    design_map = np.full_like(axis_map, np.nan)
+    for p in result.points:
+        i, j = index[(round(p.alpha_y, 9), round(p.alpha_z, 9))]
+        if "axis" in p.designs:
+            axis_map[i, j] = 0 if p.covered(p.designs["axis"]) else 3
+        design_map[i, j] = names.index(p.auto.method) if p.covered(p.auto) else 3
+    hz = (az[1] - az[0]) / 2 if len(az) > 1 else 0.5
+    hy = (ay[1] - ay[0]) / 2 if len(ay) > 1 else 0.5
+    extent = (az[0] - hz, az[-1] + hz, ay[-1] + hy, ay[0] - hy)
+    cmap = ListedColormap(["tab:blue", "tab:green", "tab:orange", "tab:red"])
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), constrained_layout=True)
+    s = result.summary()
+    for ax, data, label in ((axes[0], axis_map, "axis-aligned poses (paper Fig. 3A)"),
+                            (axes[1], design_map, f"designed: auto coverage {100 * s['coverage']['auto']:.0f} %")):
+        ax.imshow(data, cmap=cmap, vmin=-0.5, vmax=3.5, extent=extent, aspect="auto")
+        ax.set_xlabel("alpha_z (deg)")
+        ax.set_ylabel("alpha_y (deg)")
+        ax.set_title(label)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:green", "tab:orange", "tab:red")]
+    axes[1].legend(handles, ["axis", "field-ik", "replace", "not covered"], loc="upper left", bbox_to_anchor=(1.01, 1))
+    fig.suptitle(f"{title}: S >= 0.95 and <= 1 deg")
+    return save_figure(fig, path)

@@ -1,0 +1,296 @@
+"""Collision-free field design: other free poses that make the same field (seed paper Fig. 3B-E, and beyond).
+
+Methods, each returning a ``Design`` checked against the exact model and the MuJoCo collision check:
+
+* ``axis``: the axis-aligned pose (targets.pose_for_field + pose IK).
+* ``replace``: the paper's algorithm. (i) the TCP goes to the magnet centre; (ii) the magnet is displaced
+  perpendicular to the sensor direction (search over directions and sizes) to a free position; (iii) it turns
+  to the dipole-inverse orientation m ~ (6 pi/mu0)(B.r)|r| r - (4 pi/mu0)|r|^3 B, then refined with the exact
+  model; (iv) it moves along its own axis until |B| is restored (1/r^3 first, then the exact model). Steps
+  (iii)-(iv) are repeated once because (iv) turns r. The first displacement whose pose is reachable and free wins.
+* ``field-ik``: beyond the paper, IK on the field itself (``FieldTask``, exact model) with mink's collision
+  avoidance at the margin, from several seeds (the previous waypoint, the axis pose, dipole-inverse poses around
+  the sensor); among the free solutions the one with the best clearance and least joint travel is chosen.
+* ``auto``: axis if it meets the tolerance, else field-ik, else replace.
+
+Similarity as in the paper, with its sign fixed: S = exp(-||B2 - B1||^2 / (2 d^2)), d = 3 mT.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mink
+import mujoco
+import numpy as np
+from scipy.optimize import brentq, least_squares
+from scipy.spatial.transform import Rotation
+
+from twin.errors import ConfigError
+from twin.field import dipole_moment_for_field
+from twin.field_task import FieldTask
+from twin.ik import HOME, PoseIK
+from twin.rotations import angle_between
+from twin.scan import distance_limits
+from twin.targets import pose_for_field
+from twin.workspace import fibonacci_sphere
+
+SIMILARITY_D_T = 3e-3
+METHODS = ("axis", "replace", "field-ik", "auto")
+ANGLE_TOL_RAD = math.radians(0.5)
+AMPLITUDE_TOL_T = 0.05e-3
+
+
+def similarity(B2, B1, d_T: float = SIMILARITY_D_T) -> float:
+    return float(np.exp(-np.sum((np.asarray(B2) - np.asarray(B1)) ** 2) / (2 * d_T**2)))
+
+
+@dataclass
+class Design:
+    method: str
+    ok: bool
+    q: np.ndarray | None
+    B_target: np.ndarray  # sensor frame, T
+    B_achieved: np.ndarray  # sensor frame, T (nan when not ok)
+    reason: str | None = None
+    clearance_m: float = math.nan
+    steps: list[dict] = field(default_factory=list)  # replace: the pose after each step
+
+    @property
+    def similarity(self) -> float:
+        return similarity(self.B_achieved, self.B_target) if self.ok else 0.0
+
+    @property
+    def angle_error_rad(self) -> float:
+        return float(angle_between(self.B_achieved, self.B_target)) if self.ok else math.nan
+
+    @property
+    def amplitude_error_T(self) -> float:
+        return float(abs(np.linalg.norm(self.B_achieved) - np.linalg.norm(self.B_target))) if self.ok else math.nan
+
+    @property
+    def within_tolerance(self) -> bool:
+        return self.ok and self.angle_error_rad <= ANGLE_TOL_RAD and self.amplitude_error_T <= AMPLITUDE_TOL_T
+
+
+def _frame_with_x(axis) -> np.ndarray:
+    return Rotation.align_vectors([axis], [[1, 0, 0]])[0].as_matrix()
+
+
+class FieldDesigner:
+    def __init__(self, twin, ik: PoseIK | None = None, seed: int = 0):
+        self.twin = twin
+        self.ik = ik or PoseIK(twin)
+        self.checker = self.ik.checker
+        # Candidate poses are many and mostly seeds: a quick IK (structured seeds only, fewer iterations).
+        self.quick_ik = PoseIK(twin, checker=self.checker, random_seeds=0, max_iterations=30)
+        self.limits = distance_limits(twin)
+        self.sign = twin.setup.tool.sign
+        self.rng = np.random.default_rng(seed)
+        model = twin.model
+        self._site = twin.assembly.magnet_site
+        self._qadr = twin.assembly.joint_qpos
+        robot = set(twin.assembly.robot_geoms.tolist())
+        robot_bodies = {int(model.geom_bodyid[g]) for g in robot}
+        self._scene_geoms = [g for g in range(model.ngeom) if g not in robot and model.geom_bodyid[g] not in robot_bodies]
+        movable = [g for g in robot if model.body_dofnum[model.geom_bodyid[g]] > 0 or model.geom_bodyid[g] in
+                   {model.body("tool/magnet_tool").id}]
+        self._movable_geoms = [g for g in movable if model.geom_bodyid[g] != model.body("base_link").id]
+        self.configuration = mink.Configuration(model)
+        self.field_task = FieldTask(twin.field, twin.sensor_pos, self._site, np.zeros(3))
+        self.posture = mink.PostureTask(model, cost=1e-2)
+        pairs = [([model.geom(g).name for g in self._movable_geoms], [model.geom(g).name for g in self._scene_geoms])]
+        self.limits_qp = [mink.ConfigurationLimit(model, gain=0.95),
+                          mink.CollisionAvoidanceLimit(model, pairs, minimum_distance_from_collisions=twin.setup.margin_m + 0.002,
+                                                       collision_detection_distance=0.05)] if self._scene_geoms else \
+            [mink.ConfigurationLimit(model, gain=0.95)]
+        self._data = mujoco.MjData(model)
+
+    # --- helpers -------------------------------------------------------------------------------------------
+    def validate_target(self, B_sensor_T) -> np.ndarray:
+        B = np.asarray(B_sensor_T, float)
+        lo, hi = self.limits.field_range_T(self.twin.field)
+        if B.shape != (3,) or not np.all(np.isfinite(B)) or np.linalg.norm(B) == 0:
+            raise ConfigError(f"target field must be 3 finite components, not all zero; got {B * 1e3} mT")
+        if not lo <= np.linalg.norm(B) <= hi:
+            raise ConfigError(f"|B| = {np.linalg.norm(B) * 1e3:.3f} mT is outside what the magnet makes with its face "
+                              f"clear of the sensor: achievable {lo * 1e3:.3f}-{hi * 1e3:.1f} mT")
+        return B
+
+    def clearance(self, q) -> float:
+        """Smallest distance between the moving robot/tool geoms and the scene (capped at 0.1 m)."""
+        d, m = self._data, self.twin.model
+        d.qpos[self._qadr] = q
+        mujoco.mj_kinematics(m, d)
+        best = 0.1
+        for g in self._movable_geoms:
+            for s in self._scene_geoms:
+                best = min(best, mujoco.mj_geomDistance(m, d, g, s, best, None))
+        return float(best)
+
+    def _finish(self, method, q, B_target, reason=None, steps=None) -> Design:
+        if q is None:
+            return Design(method, False, None, B_target, np.full(3, np.nan), reason, steps=steps or [])
+        B = self.twin.state(q).B_sensor
+        return Design(method, True, np.asarray(q), B_target, B, None, self.clearance(q), steps or [])
+
+    def _to_world(self, B_sensor):
+        return self.twin.sensor_rot @ B_sensor
+
+    # --- methods -------------------------------------------------------------------------------------------
+    def axis(self, B_sensor_T, q_prev=None) -> Design:
+        B = self.validate_target(B_sensor_T)
+        target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)
+        sol = self.ik.solve(target.magnet_position, target.axis, q_start=q_prev)
+        return self._finish("axis", sol.q if sol.ok else None, B, None if sol.ok else f"axis pose: {sol.reason}")
+
+    def _dipole_pose(self, B_world, position, iterations: int = 2):
+        """Steps (iii)-(iv) from a magnet position: dipole-inverse axis refined with the exact model, then along
+        the axis to the exact |B|. Returns (position, axis, steps)."""
+        p = self.twin.sensor_pos
+        steps = []
+        for _ in range(iterations):
+            m = dipole_moment_for_field(B_world, p - position)
+            axis = self.sign * m / np.linalg.norm(m)
+            steps.append({"step": "iii dipole inverse", "position_m": position.tolist(), "axis": axis.tolist()})
+
+            def direction_residual(angles):
+                ax = Rotation.from_rotvec(np.cross(axis, _perp(axis)) * 0 + _small_rotvec(axis, angles)).apply(axis)
+                Bw = self.twin.field.world(p, position[None], _frame_with_x(ax)[None])[0]
+                return Bw / np.linalg.norm(Bw) - B_world / np.linalg.norm(B_world)
+
+            fit = least_squares(direction_residual, np.zeros(2), xtol=1e-12, ftol=1e-12)
+            axis = Rotation.from_rotvec(_small_rotvec(axis, fit.x)).apply(axis)
+            steps.append({"step": "iii exact refinement", "position_m": position.tolist(), "axis": axis.tolist()})
+            target = np.linalg.norm(B_world)
+
+            def magnitude(s):
+                Bw = self.twin.field.world(p, (position + s * axis)[None], _frame_with_x(axis)[None])[0]
+                return np.linalg.norm(Bw - self.twin.field.background_T) - target
+
+            now = magnitude(0.0) + target
+            r = np.linalg.norm(p - position)
+            s0 = r * (1 - (now / target) ** (1 / 3))  # 1/r^3 estimate of the move toward the sensor
+            try:
+                lo, hi = sorted((s0 - 0.03, s0 + 0.03))
+                s = brentq(magnitude, lo, hi, xtol=1e-9) if magnitude(lo) * magnitude(hi) < 0 else s0
+            except ValueError:
+                s = s0
+            position = position + s * axis
+            steps.append({"step": "iv along the axis", "position_m": position.tolist(), "axis": axis.tolist(),
+                          "moved_mm": s * 1e3})
+        return position, axis, steps
+
+    def replace(self, B_sensor_T, q_prev=None, directions: int = 12,
+                sizes_m=(0.02, 0.04, 0.06, 0.08, 0.10, 0.12, 0.15)) -> Design:
+        B = self.validate_target(B_sensor_T)
+        Bw = self._to_world(B)
+        target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)
+        start = target.magnet_position
+        u = _perp(target.axis)
+        v = np.cross(target.axis, u)
+        tried = 0
+        for size in sizes_m:  # smallest displacement first
+            for phi in np.linspace(0, 2 * np.pi, directions, endpoint=False):
+                offset = size * (np.cos(phi) * u + np.sin(phi) * v)
+                position, axis, steps = self._dipole_pose(Bw, start + offset)
+                if np.linalg.norm(self.twin.sensor_pos - position) < self.limits.min_m:
+                    continue
+                tried += 1
+                sol = self.quick_ik.solve(position, axis, q_start=q_prev)
+                if sol.ok:
+                    steps = [{"step": "i axis pose (target)", "position_m": start.tolist(), "axis": target.axis.tolist()},
+                             {"step": "ii displaced", "position_m": (start + offset).tolist(), "offset_mm": size * 1e3,
+                              "direction_deg": float(np.degrees(phi))}] + steps
+                    return self._finish("replace", sol.q, B, steps=steps)
+        return self._finish("replace", None, B, f"no free displaced pose among {tried} tried")
+
+    def field_ik(self, B_sensor_T, q_prev=None, max_iterations: int = 80, n_candidates: int = 20,
+                 keep: int = 3) -> Design:
+        B = self.validate_target(B_sensor_T)
+        Bw = self._to_world(B)
+        self.field_task.set_target(Bw)
+        seeds = self._field_seeds(B, Bw, q_prev, n_candidates)
+        found = []
+        for seed in seeds:
+            q = self._descend_field(seed, Bw, max_iterations)
+            if q is None or not self.checker.is_free(q):
+                continue
+            found.append(q)
+            if len(found) >= keep:
+                break
+        if not found:
+            return self._finish("field-ik", None, B, f"no free solution from {len(seeds)} seeds")
+        ref = np.asarray(q_prev if q_prev is not None else HOME)
+        best = max(found, key=lambda q: min(self.clearance(q), 0.03) - 0.01 * np.max(np.abs(q - ref)))
+        return self._finish("field-ik", best, B)
+
+    def _field_seeds(self, B, Bw, q_prev, n_candidates):
+        seeds = [np.asarray(q_prev, float)] if q_prev is not None else []
+        target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)
+        seeds.append(self.ik.solve(target.magnet_position, target.axis, q_start=q_prev).q)
+        r = target.distance_m
+        for d in fibonacci_sphere(2 * n_candidates):
+            if d[2] < -0.2:  # keep the magnet above (or level with) the sensor: below is the table or stage
+                continue
+            position, axis, _ = self._dipole_pose(Bw, self.twin.sensor_pos + r * d, iterations=1)
+            sol = self.quick_ik.solve(position, axis, q_start=q_prev)
+            if sol.reason != "out_of_reach":
+                seeds.append(sol.q)
+        seeds.append(HOME)
+        return seeds
+
+    def _descend_field(self, q0, Bw, max_iterations):
+        cfg = self.configuration
+        q = cfg.q.copy()
+        q[self._qadr] = q0
+        cfg.update(q)
+        self.posture.set_target(q)
+        tasks = [self.field_task, self.posture]
+        for _ in range(max_iterations):
+            err = self.field_task.compute_error(cfg)
+            if np.linalg.norm(err) < 2e-3:  # 2 uT
+                return cfg.q[self._qadr].copy()
+            try:
+                v = mink.solve_ik(cfg, tasks, dt=1.0, solver="daqp", damping=1e-4, limits=self.limits_qp)
+            except mink.exceptions.NoSolutionFound:
+                # A seed inside the margin makes the collision rows infeasible: step without them; the final
+                # MuJoCo check still decides.
+                v = mink.solve_ik(cfg, tasks, dt=1.0, solver="daqp", damping=1e-4, limits=self.limits_qp[:1])
+            cfg.integrate_inplace(np.clip(v, -0.3, 0.3), 1.0)
+        return None
+
+    def auto(self, B_sensor_T, q_prev=None) -> Design:
+        tried = []
+        for method in (self.axis, self.field_ik, self.replace):
+            d = method(B_sensor_T, q_prev)
+            tried.append(d)
+            if d.within_tolerance:
+                d.method = f"auto:{d.method}"
+                return d
+        best = max(tried, key=lambda d: d.similarity)
+        best.method = f"auto:{best.method}"
+        if not best.ok:
+            best.reason = "; ".join(f"{d.method}: {d.reason}" for d in tried)
+        return best
+
+    def design(self, method: str, B_sensor_T, q_prev=None) -> Design:
+        if method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        return {"axis": self.axis, "replace": self.replace, "field-ik": self.field_ik, "auto": self.auto}[method](
+            B_sensor_T, q_prev)
+
+
+def _perp(axis) -> np.ndarray:
+    """A unit vector perpendicular to axis: the magnet's y in the plane of world z where possible (the
+    paper's 'translate in y or z')."""
+    trial = np.cross(axis, [0, 0, 1.0])
+    if np.linalg.norm(trial) < 1e-6:
+        trial = np.cross(axis, [0, 1.0, 0])
+    return trial / np.linalg.norm(trial)
+
+
+def _small_rotvec(axis, angles) -> np.ndarray:
+    u = _perp(axis)
+    v = np.cross(axis, u)
+    return angles[0] * u + angles[1] * v
