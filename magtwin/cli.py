@@ -44,6 +44,7 @@ def _setup_options() -> argparse.ArgumentParser:
     g.add_argument("--background-mT", nargs=3, type=float, metavar=("BX", "BY", "BZ"),
                    help="constant background field, world frame, mT (default 0 0 0)")
     g.add_argument("--margin-mm", type=float, default=5.0, help="collision safety margin (default 5)")
+    g.add_argument("--calibration", metavar="CAL.toml", help="apply a Hall calibration (magtwin calibrate fit)")
     return p
 
 
@@ -59,8 +60,12 @@ def setup_from_args(args: argparse.Namespace) -> Setup:
         sensor = SensorPose(position_m=tuple(np.array(args.sensor_mm) * 1e-3) if args.sensor_mm else None,
                             rpy_rad=tuple(np.radians(args.sensor_rpy_deg)) if args.sensor_rpy_deg else (0.0, 0.0, 0.0))
     background = tuple(np.array(args.background_mT) * 1e-3) if args.background_mT else (0.0, 0.0, 0.0)
-    return Setup(scene=args.scene, tool=tool, sensor=sensor, background_T=background,
-                 margin_m=args.margin_mm * 1e-3)
+    setup = Setup(scene=args.scene, tool=tool, sensor=sensor, background_T=background, margin_m=args.margin_mm * 1e-3)
+    if getattr(args, "calibration", None):
+        from calibration.calfile import apply_calibration, load_calibration
+
+        setup = apply_calibration(setup, load_calibration(args.calibration))
+    return setup
 
 
 def _rounded(x, digits=6):
@@ -502,6 +507,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write design.csv, design.png, plan.json and summary.json here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_design)
+
+    from calibration.commands import add_commands
+
+    add_commands(sub, common, _Parser)
 
     scene = sub.add_parser("scene", help="manage scenes").add_subparsers(dest="scene_command", required=True,
                                                                           parser_class=_Parser)

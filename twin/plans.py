@@ -54,7 +54,7 @@ def setup_fingerprint(twin, calibration: str | None = None) -> dict:
         "sensor_rotation": np.round(twin.sensor_rot, 9).tolist(),
         "margin_m": setup.margin_m,
         "background_T": list(setup.background_T),
-        "calibration": calibration,
+        "calibration": calibration if calibration is not None else setup.calibration,
     }
 
 

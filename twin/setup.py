@@ -43,6 +43,7 @@ class Setup:
     sensor: SensorPose | None = None  # None: where the scene puts its ``sensor`` site
     background_T: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world frame
     margin_m: float = DEFAULT_MARGIN_M  # collision safety margin on every robot and tool geom
+    calibration: str | None = None  # id of the calibration applied (calibration.calfile), recorded in plans
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.margin_m) and 0 <= self.margin_m <= 0.05):

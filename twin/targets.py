@@ -29,7 +29,7 @@ ALPHA_RANGES = {"alpha_y": (-math.pi / 2, math.pi / 2), "alpha_z": (-math.pi, ma
 
 def direction(alpha_y, alpha_z) -> np.ndarray:
     """n(alpha_y, alpha_z), broadcasting over arrays; shape (..., 3)."""
-    ay, az = np.asarray(alpha_y, float), np.asarray(alpha_z, float)
+    ay, az = np.broadcast_arrays(np.asarray(alpha_y, float), np.asarray(alpha_z, float))
     return np.stack([np.cos(az) * np.cos(ay), np.sin(az) * np.cos(ay), -np.sin(ay)], axis=-1)
 
 

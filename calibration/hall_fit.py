@@ -1,0 +1,158 @@
+"""Calibration of the twin against Hall-sensor readings (seed paper Fig. 2A, physics.md section 6 model 3).
+
+Data: joint configurations q_i (the arm's own, exact up to repeatability) and Hall readings b_i (sensor frame).
+Model, with the magnet poses from the twin's forward kinematics:
+
+    b_i = K R^T [ s B_magnet(p; pose_i) ] + o,     R = exp([dtheta]) R_nominal,  p = p_nominal + dp
+
+Parameters: sensor position offset dp (3), sensor rotation offset dtheta (3, a rotation vector about the
+world axes: its y and z parts are the paper's alpha_y / alpha_z offsets), magnet polarization scale s, Hall
+offset o (3, sensor frame). A constant background field is indistinguishable from the Hall offset (both are
+constant in the sensor frame), so o carries both. Optionally a 3x3 gain/cross-axis matrix K (9 more); K
+absorbs any rotation, so with K the rotation offset is fixed and reported as part of K.
+
+Standard errors from the Jacobian and the residual variance; correlations and the condition number of the
+scaled normal matrix flag what this trajectory cannot identify.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from calibration.errors import DataError
+
+NAMES = ["dx_m", "dy_m", "dz_m", "rot_x_rad", "rot_y_rad", "rot_z_rad", "polarization_scale",
+         "offset_x_T", "offset_y_T", "offset_z_T"]
+GAIN_NAMES = [f"K{i}{j}" for i in range(3) for j in range(3)]
+# Parameter scales for conditioning: 1 mm, 1 deg, 1 %, 0.1 mT, gain 1 %
+SCALES = np.array([1e-3] * 3 + [math.radians(1)] * 3 + [0.01] + [1e-4] * 3)
+
+
+@dataclass
+class HallCalibration:
+    values: dict[str, float]
+    sigmas: dict[str, float]
+    correlations: np.ndarray
+    condition_number: float
+    residual_rms_before_T: float
+    residual_rms_after_T: float
+    residuals_T: np.ndarray  # (N, 3) after
+    n_points: int
+    gain: np.ndarray | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """The sensor rotation correction (world axes)."""
+        return Rotation.from_rotvec([self.values["rot_x_rad"], self.values["rot_y_rad"], self.values["rot_z_rad"]]).as_matrix()
+
+
+def validate_data(Q, b_sensor_T, n_params: int, predicted_T=None) -> tuple[np.ndarray, np.ndarray]:
+    Q = np.asarray(Q, float)
+    b = np.asarray(b_sensor_T, float)
+    if Q.ndim != 2 or Q.shape[1] != 6 or b.shape != (len(Q), 3):
+        raise DataError(f"need 6 joints and 3 field components per point, got {Q.shape} and {b.shape}")
+    if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(b))):
+        bad = int(np.flatnonzero(~(np.isfinite(Q).all(1) & np.isfinite(b).all(1)))[0])
+        raise DataError(f"point {bad + 1} has NaN or infinite values")
+    if 3 * len(Q) <= n_params:
+        raise DataError(f"{len(Q)} points give {3 * len(Q)} values for {n_params} parameters: give at least "
+                        f"{n_params // 3 + 1} points (many more for useful uncertainties)")
+    if predicted_T is not None:
+        pred = np.max(np.abs(predicted_T))
+        meas = np.max(np.abs(b))
+        if meas < 2e-7 * 1e3 and pred > 1e-4:  # fed in tesla where mT was expected
+            raise DataError(f"readings look like tesla (largest {meas * 1e3:.3g} after mT conversion, the twin "
+                            f"predicts {pred * 1e3:.3g} mT): the columns must be in mT")
+    return Q, b
+
+
+def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration:
+    """Fit the parameters above; ``twin`` holds the nominal sensor pose and magnet."""
+    n_params = len(NAMES) + (9 - 3 if with_gain else 0)
+    _, _, mpos, mrot = twin.magnet_poses(np.asarray(Q, float))
+    bare_field = twin.field.__class__(twin.field.sources, np.zeros(3))
+    p_nom, R_nom = twin.sensor_pos, twin.sensor_rot
+    nominal_pred = bare_field.world(p_nom, mpos, mrot) @ R_nom + R_nom.T @ twin.field.background_T
+    Q, b = validate_data(Q, b_sensor_T, n_params, nominal_pred)
+
+    def predict(x):
+        dp, rv, s, o = x[0:3], x[3:6], x[6], x[7:10]
+        R = Rotation.from_rotvec(rv).as_matrix() @ R_nom
+        Bw = s * bare_field.world(p_nom + dp, mpos, mrot)
+        B = Bw @ R  # R^T B per row
+        if with_gain:
+            K = np.eye(3) + x[10:19].reshape(3, 3)
+            B = B @ K.T
+        return B + o
+
+    scales = np.concatenate([SCALES, np.full(9, 0.01)]) if with_gain else SCALES
+    x0 = np.concatenate([np.zeros(6), [1.0], np.zeros(3), np.zeros(9) if with_gain else []])
+    free = np.ones(len(x0), bool)
+    if with_gain:
+        free[3:6] = False  # K absorbs rotation
+    idx = np.flatnonzero(free)
+
+    def residuals(z):
+        x = x0.copy()
+        x[idx] = z * scales[idx]
+        return (predict(x) - b).ravel() / 1e-4  # in units of 0.1 mT
+
+    before = float(np.sqrt(np.mean((nominal_pred - b) ** 2)))
+    fit = least_squares(residuals, x0[idx] / scales[idx], method="lm", xtol=1e-12, ftol=1e-12)
+    x = x0.copy()
+    x[idx] = fit.x * scales[idx]
+    r = fit.fun * 1e-4
+    dof = max(1, r.size - len(idx))
+    s2 = float(np.sum(r**2) / dof)
+    J = fit.jac * 1e-4  # d residual (T) / d z
+    JTJ = J.T @ J
+    cov_z = np.linalg.pinv(JTJ) * s2
+    sig = np.sqrt(np.clip(np.diag(cov_z), 0, None)) * scales[idx]
+    d = np.sqrt(np.clip(np.diag(cov_z), 1e-300, None))
+    corr = cov_z / np.outer(d, d)
+    cond = float(np.linalg.cond(JTJ))
+    names = NAMES + (GAIN_NAMES if with_gain else [])
+    free_names = [names[i] for i in idx]
+    warnings = []
+    if cond > 1e8:
+        warnings.append(f"normal matrix condition number {cond:.2g}: some parameters are not identifiable from this trajectory")
+    for i in range(len(idx)):
+        for j in range(i + 1, len(idx)):
+            if abs(corr[i, j]) > 0.95:
+                warnings.append(f"{free_names[i]} and {free_names[j]} are {corr[i, j]:+.3f} correlated: add poses "
+                                f"that separate them")
+    if with_gain:
+        warnings.append("with a gain matrix the sensor rotation offset is absorbed into K (rot_* fixed at 0)")
+    values = {n: float(x[i]) for i, n in enumerate(names)}
+    sigmas = {n: 0.0 for n in names}
+    sigmas.update({free_names[k]: float(sig[k]) for k in range(len(idx))})
+    return HallCalibration(values, sigmas, corr, cond, before, float(np.sqrt(np.mean(r**2))), r.reshape(-1, 3),
+                           len(Q), np.eye(3) + x[10:19].reshape(3, 3) if with_gain else None, warnings)
+
+
+def predicted_sigmas(twin, Q, noise_T: float, lsb_T: float = 0.13e-3) -> dict[str, float]:
+    """Parameter standard errors a trajectory Q would give under the Hall noise model (noise and LSB/sqrt 12),
+    from the Jacobian at the nominal parameters: for choosing a calibration trajectory before running it."""
+    _, _, mpos, mrot = twin.magnet_poses(np.asarray(Q, float))
+    bare = twin.field.__class__(twin.field.sources, np.zeros(3))
+    p_nom, R_nom = twin.sensor_pos, twin.sensor_rot
+
+    def predict(x):
+        R = Rotation.from_rotvec(x[3:6]).as_matrix() @ R_nom
+        return (x[6] * bare.world(p_nom + x[0:3], mpos, mrot) @ R + x[7:10]).ravel()
+
+    x0 = np.concatenate([np.zeros(6), [1.0], np.zeros(3)])
+    J = np.empty((3 * len(Q), len(x0)))
+    for i in range(len(x0)):
+        h = SCALES[i] * 1e-3
+        e = np.zeros(len(x0))
+        e[i] = h
+        J[:, i] = (predict(x0 + e) - predict(x0 - e)) / (2 * h)
+    sigma2 = noise_T**2 + lsb_T**2 / 12
+    cov = np.linalg.pinv(J.T @ J) * sigma2
+    return {n: float(np.sqrt(max(cov[i, i], 0))) for i, n in enumerate(NAMES)}

@@ -1,0 +1,107 @@
+"""Two-Lorentzian fit of an ODMR spectrum: the two lines with standard errors."""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import find_peaks
+
+from calibration.errors import DataError
+
+
+@dataclass(frozen=True)
+class ResonanceFit:
+    nu_Hz: np.ndarray  # (2,) nu1 < nu2
+    sigma_Hz: np.ndarray  # (2,) standard errors
+    fwhm_Hz: np.ndarray
+    depth: np.ndarray
+    baseline: float
+    residual_rms: float
+
+
+def _model(p, f):
+    nu1, nu2, w1, w2, c1, c2, base = p
+    return base * (1 - c1 * (w1 / 2) ** 2 / ((f - nu1) ** 2 + (w1 / 2) ** 2)
+                   - c2 * (w2 / 2) ** 2 / ((f - nu2) ** 2 + (w2 / 2) ** 2))
+
+
+def fit_resonances(freqs_Hz, signal) -> ResonanceFit:
+    f = np.asarray(freqs_Hz, float)
+    y = np.asarray(signal, float)
+    if f.ndim != 1 or f.shape != y.shape or len(f) < 10:
+        raise DataError(f"spectrum needs at least 10 points of frequency and signal, got {len(f)}")
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(y))):
+        raise DataError("spectrum contains NaN or infinite values")
+    order = np.argsort(f)
+    f, y = f[order], y[order]
+    base = float(np.median(y))
+    step = float(np.median(np.diff(f)))
+    smooth = np.convolve(base - y, np.ones(5) / 5, mode="same")
+    peaks, props = find_peaks(smooth, distance=max(1, int(3e6 / step)), prominence=0)
+    if len(peaks) == 0:
+        raise DataError("no dip found in the spectrum")
+    best = peaks[np.argsort(props["prominences"])[::-1][:2]]
+    if len(best) == 1:  # unresolved: start the two lines either side of the one dip
+        best = np.array([best[0], best[0]])
+    nu0 = np.sort(f[best]) + (np.array([-1e6, 1e6]) if best[0] == best[-1] else 0)
+    depth0 = np.clip((base - np.interp(nu0, f, y)) / base, 1e-3, 1)
+    p0 = [nu0[0], nu0[1], 6e6, 6e6, depth0[0], depth0[1], base]
+    lo = [f[0], f[0], step, step, 0, 0, 0]
+    hi = [f[-1], f[-1], (f[-1] - f[0]), (f[-1] - f[0]), 1, 1, 2 * base + 1]
+    scale = np.array([1e6, 1e6, 1e6, 1e6, 0.01, 0.01, 0.01])
+    fit = least_squares(lambda p: _model(p * scale, f) - y, np.array(p0) / scale,
+                        bounds=(np.array(lo) / scale, np.array(hi) / scale))
+    p = fit.x * scale
+    dof = max(1, len(f) - len(p))
+    s2 = np.sum(fit.fun**2) / dof
+    cov_scaled = np.linalg.pinv(fit.jac.T @ fit.jac) * s2  # in the well-conditioned scaled parameters
+    sig = np.sqrt(np.diag(cov_scaled)) * scale
+    idx = np.argsort(p[:2])
+    return ResonanceFit(p[:2][idx], sig[:2][idx], p[2:4][idx], p[4:6][idx], float(p[6]), float(np.sqrt(s2)))
+
+
+def read_spectrum(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
+    """CSV with columns freq_MHz, signal -> (Hz, signal)."""
+    rows = read_csv_columns(path, ["freq_MHz", "signal"])
+    return rows["freq_MHz"] * 1e6, rows["signal"]
+
+
+def read_csv_columns(path: Path | str, required: list[str]) -> dict[str, np.ndarray]:
+    """The named numeric columns of a CSV; DataError naming what is missing or not a finite number."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: file not found")
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        header = reader.fieldnames or []
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise DataError(f"{path}: missing column(s) {', '.join(missing)}; has {', '.join(header) or 'none'}")
+        rows = list(reader)
+    if not rows:
+        raise DataError(f"{path}: no data rows")
+    out = {}
+    for c in header:
+        try:
+            values = np.array([float(r[c]) for r in rows])
+        except (TypeError, ValueError):
+            if c in required:
+                bad = next(i for i, r in enumerate(rows) if not _is_float(r[c]))
+                raise DataError(f"{path}: row {bad + 2}, column {c}: {rows[bad][c]!r} is not a number") from None
+            continue
+        if c in required and not np.all(np.isfinite(values)):
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise DataError(f"{path}: row {bad + 2}, column {c}: {values[bad]} is not a finite number")
+        out[c] = values
+    return out
+
+
+def _is_float(s) -> bool:
+    try:
+        float(s)
+        return True
+    except (TypeError, ValueError):
+        return False

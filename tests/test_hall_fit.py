@@ -1,0 +1,129 @@
+"""Hall calibration of the twin on synthetic data with known setup errors."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from calibration.calfile import apply_calibration, load_calibration, write_calibration
+from calibration.errors import DataError
+from calibration.hall_fit import fit_hall, predicted_sigmas
+from calibration.trajectory import calibration_trajectory
+from twin import SensorPose, Setup, ToolSpec, Twin
+from twin.magnet import MagnetSpec
+from twin.rotations import angle_between
+
+TRUE_DP = np.array([0.002, -0.0012, 0.0008])  # 2 mm-class position error
+TRUE_ROT = Rotation.from_euler("zy", [3, 15], degrees=True)  # alpha_z 3 deg, alpha_y 15 deg
+TRUE_SCALE = 0.97  # polarization -3 %
+
+
+@pytest.fixture(scope="module")
+def bench():
+    nominal = Twin()
+    m = nominal.setup.tool.magnet
+    truth = Twin(Setup(sensor=SensorPose(position_m=tuple(nominal.sensor_pos + TRUE_DP),
+                                         rpy_rad=tuple(TRUE_ROT.as_euler("xyz"))),
+                       tool=ToolSpec(magnet=MagnetSpec(polarization_T=m.polarization_T * TRUE_SCALE, grade=None))))
+    stops = calibration_trajectory(nominal)
+    Q = np.array([s.q for s in stops if s.q is not None])
+    rng = np.random.default_rng(5)
+    # each reading: the mean of 16 samples, each with 0.1 mT noise and quantised to the 0.13 mT LSB (as the
+    # bridge averages at every waypoint)
+    samples = truth.states(Q).B_sensor[:, None, :] + rng.normal(0, 0.1e-3, (len(Q), 16, 3))
+    b = np.mean(np.round(samples / 0.13e-3) * 0.13e-3, axis=1)
+    return nominal, truth, Q, b
+
+
+def test_recovers_each_parameter_within_3_sigma(bench):
+    nominal, _, Q, b = bench
+    cal = fit_hall(nominal, Q, b)
+    v, s = cal.values, cal.sigmas
+    truth = {"dx_m": TRUE_DP[0], "dy_m": TRUE_DP[1], "dz_m": TRUE_DP[2], "polarization_scale": TRUE_SCALE,
+             "offset_x_T": 0.0, "offset_y_T": 0.0, "offset_z_T": 0.0}
+    rv = TRUE_ROT.as_rotvec()
+    truth.update({"rot_x_rad": rv[0], "rot_y_rad": rv[1], "rot_z_rad": rv[2]})
+    for name, value in truth.items():
+        assert s[name] > 0
+        assert abs(v[name] - value) <= 3 * s[name], (name, v[name], value, s[name])
+    assert np.degrees(v["rot_y_rad"]) == pytest.approx(15, abs=1)  # the paper's offset, visibly recovered
+    assert cal.residual_rms_after_T < 0.2 * cal.residual_rms_before_T
+    assert cal.residual_rms_after_T < 0.05e-3  # down to the noise of a 16-sample mean
+
+
+def test_calibrated_twin_predicts_held_out_poses(bench, tmp_path):
+    nominal, truth, Q, b = bench
+    cal = fit_hall(nominal, Q, b)
+    path = write_calibration(tmp_path / "cal.toml", nominal, cal, source="synthetic")
+    calibrated = Twin(apply_calibration(nominal.setup, load_calibration(path)))
+    # held out: the poses of an octant scan at 7.5 mT on a grid offset from the trajectory's
+    from twin.scan import grid, run_scan
+
+    scan = run_scan(nominal, field_T=7.5e-3, alpha_y=grid(7.5, 82.5, 15, "alpha_y"), alpha_z=grid(7.5, 82.5, 15, "alpha_z"))
+    held = [p.q for p in scan.points if p.reachable]
+    assert len(held) >= 30
+    B_true = truth.states(np.array(held)).B_sensor
+    worst = max(np.degrees(angle_between(a, t)) for a, t in zip(calibrated.states(np.array(held)).B_sensor, B_true))
+    assert worst <= 0.5, worst
+    before = max(np.degrees(angle_between(a, t)) for a, t in zip(nominal.states(np.array(held)).B_sensor, B_true))
+    assert before > 5  # the uncalibrated twin was visibly off
+    assert calibrated.setup.calibration.startswith("cal-")
+
+
+def test_predicted_sigmas_match_the_fit(bench):
+    nominal, _, Q, b = bench
+    pred = predicted_sigmas(nominal, Q, 0.1e-3 / 4, lsb_T=0.13e-3 / 4)  # 16-sample means
+    fit = fit_hall(nominal, Q, b).sigmas
+    for k in ("dx_m", "rot_y_rad", "polarization_scale"):
+        assert 0.5 < fit[k] / pred[k] < 2, (k, fit[k], pred[k])
+
+
+def test_an_arc_alone_cannot_identify_everything(bench):
+    nominal, _, Q, b = bench
+    arc = slice(0, 7)  # the paper's alpha_y 0 -> 90 arc only
+    cal = fit_hall(nominal, Q[arc], b[arc])
+    assert cal.warnings  # correlations or conditioning flagged
+    assert cal.sigmas["dx_m"] > fit_hall(nominal, Q, b).sigmas["dx_m"]
+
+
+def test_bad_data(bench):
+    nominal, _, Q, b = bench
+    with pytest.raises(DataError, match="at least"):
+        fit_hall(nominal, Q[:3], b[:3])
+    bad = b.copy()
+    bad[4, 1] = np.nan
+    with pytest.raises(DataError, match="point 5"):
+        fit_hall(nominal, Q, bad)
+    with pytest.raises(DataError, match="look like tesla"):
+        fit_hall(nominal, Q, b * 1e-3)  # a file in T read as mT
+
+
+def _write_hall_csv(path, Q, b, columns=None):
+    columns = columns or [*(f"q{i}" for i in range(1, 7)), "bx_mT", "by_mT", "bz_mT"]
+    rows = [",".join(columns)] + [",".join(f"{x:.9g}" for x in (*q, *(bi * 1e3))) for q, bi in zip(Q, b)]
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_calibrate_cli_round_trip(bench, tmp_path):
+    nominal, _, Q, b = bench
+    data = tmp_path / "hall.csv"
+    _write_hall_csv(data, Q, b)
+    cal = tmp_path / "cal.toml"
+    p = subprocess.run([sys.executable, "-m", "magtwin", "calibrate", "fit", str(data), "--out", str(cal), "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    report = json.loads(p.stdout)
+    assert abs(np.degrees(report["values"]["rot_y_rad"]) - 15) < 1
+    f = subprocess.run([sys.executable, "-m", "magtwin", "field", "--rad", "--joints", *map(str, Q[3]), "--json",
+                        "--calibration", str(cal)], capture_output=True, text=True, timeout=120)
+    assert f.returncode == 0, f.stderr
+    np.testing.assert_allclose(json.loads(f.stdout)["B_sensor_mT"], b[3] * 1e3, atol=0.4)
+    # missing column -> one clear line, no calibration file
+    _write_hall_csv(data, Q, b, columns=[*(f"q{i}" for i in range(1, 7)), "bx_mT", "by_mT", "bz"])
+    out = tmp_path / "cal2.toml"
+    p = subprocess.run([sys.executable, "-m", "magtwin", "calibrate", "fit", str(data), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "missing column(s) bz_mT" in p.stderr and not out.exists()
+    assert len(p.stderr.strip().splitlines()) == 1
