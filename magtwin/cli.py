@@ -147,8 +147,7 @@ def cmd_scan(args) -> int:
     az = grid(*args.alpha_z_deg, args.step_deg, "alpha_z")
     twin = Twin(setup_from_args(args))
     errors = ErrorModel(seed=args.seed) if args.perturb else None
-    field_T = args.field_mT * 1e-3 if args.distance_mm is None else None
-    distance = args.distance_mm * 1e-3 if args.distance_mm is not None else None
+    field_T, distance = _field_and_distance(args)
     result = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=ay, alpha_z=az, errors=errors)
     summary = result.summary()
     summary["distance_mm"] = result.points[0].distance_m * 1e3
@@ -277,8 +276,7 @@ def cmd_collisions(args) -> int:
         az_range = (az_range[0], 180.0 - args.step_deg)  # -180 and 180 are the same direction
     ay, az = grid(*ay_range, args.step_deg, "alpha_y"), grid(*az_range, args.step_deg, "alpha_z")
     twin = Twin(setup_from_args(args))
-    field_T = args.field_mT * 1e-3 if args.distance_mm is None else None
-    distance = args.distance_mm * 1e-3 if args.distance_mm is not None else None
+    field_T, distance = _field_and_distance(args)
     result = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=ay, alpha_z=az)
     summary = collision_summary(result)
     summary["distance_mm"] = result.points[0].distance_m * 1e3
@@ -329,8 +327,7 @@ def cmd_plan(args) -> int:
 
     ay, az, pairs = _targets_grid(args)
     twin = Twin(setup_from_args(args))
-    field_T = args.field_mT * 1e-3 if args.distance_mm is None else None
-    distance = args.distance_mm * 1e-3 if args.distance_mm is not None else None
+    field_T, distance = _field_and_distance(args)
     if pairs is None:
         scan = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=ay, alpha_z=az)
     else:  # each listed target as a 1 x 1 grid, in file order
@@ -416,6 +413,19 @@ def cmd_design(args) -> int:
     return 0
 
 
+def _field_or_distance(p) -> None:
+    amount = p.add_mutually_exclusive_group()
+    amount.add_argument("--field-mT", type=float, default=5.0, help="|B| on the magnet axis at the sensor (default 5 mT)")
+    amount.add_argument("--distance-mm", type=float, help="magnet centre to sensor distance instead of |B|")
+
+
+def _field_and_distance(args) -> tuple[float | None, float | None]:
+    """(field_T, distance_m): exactly one is set."""
+    if args.distance_mm is not None:
+        return None, args.distance_mm * 1e-3
+    return args.field_mT * 1e-3, None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="magtwin", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"magtwin {__import__('magtwin').__version__}")
@@ -435,9 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_field)
 
     p = sub.add_parser("scan", parents=[common], help="octant scan of field directions (seed paper Fig. 2B)")
-    amount = p.add_mutually_exclusive_group()
-    amount.add_argument("--field-mT", type=float, default=5.0, help="|B| at the sensor (default 5 mT)")
-    amount.add_argument("--distance-mm", type=float, help="magnet centre to sensor distance instead of |B|")
+    _field_or_distance(p)
     p.add_argument("--step-deg", type=float, default=10.0, help="grid step in alpha_y and alpha_z (default 10)")
     p.add_argument("--alpha-y-deg", nargs=2, type=float, default=(0.0, 90.0), metavar=("LO", "HI"))
     p.add_argument("--alpha-z-deg", nargs=2, type=float, default=(0.0, 90.0), metavar=("LO", "HI"))
@@ -460,9 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_ramp)
 
     p = sub.add_parser("workspace", parents=[common], help="reachable TCP volume and dexterity (paper Supp. Fig. 2)")
-    amount = p.add_mutually_exclusive_group()
-    amount.add_argument("--field-mT", type=float, default=5.0, help="sets r from the on-axis |B| (default 5 mT)")
-    amount.add_argument("--distance-mm", type=float, help="TCP distance r in front of the magnet centre")
+    _field_or_distance(p)
     p.add_argument("--voxel-mm", type=float, default=50.0, help="voxel side of the volume map (default 50)")
     p.add_argument("--samples", type=int, default=100_000, help="random configurations (default 100000)")
     p.add_argument("--slice-z-mm", type=float, help="height of the dexterity slice (default: the sensor's)")
@@ -474,9 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_workspace)
 
     p = sub.add_parser("collisions", parents=[common], help="collision map of the axis-aligned poses (paper Fig. 3A)")
-    amount = p.add_mutually_exclusive_group()
-    amount.add_argument("--field-mT", type=float, default=5.0, help="|B| at the sensor (default 5 mT)")
-    amount.add_argument("--distance-mm", type=float, help="magnet centre to sensor distance instead of |B|")
+    _field_or_distance(p)
     p.add_argument("--sphere", choices=list(SPHERES), default="octant",
                    help="octant: alpha_y, alpha_z in [0, 90]; full: the whole sphere")
     p.add_argument("--alpha-y-deg", nargs=2, type=float, metavar=("LO", "HI"), help="override the alpha_y range")
@@ -488,9 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", parents=[common], help="plan collision-free motion through a sequence of targets")
     p.add_argument("--targets", default="octant", help="octant, full, or a CSV with alpha_y_deg, alpha_z_deg")
-    amount = p.add_mutually_exclusive_group()
-    amount.add_argument("--field-mT", type=float, default=5.0, help="|B| at the sensor (default 5 mT)")
-    amount.add_argument("--distance-mm", type=float)
+    _field_or_distance(p)
     p.add_argument("--step-deg", type=float, default=10.0, help="grid step for octant/full (default 10)")
     p.add_argument("--planner", choices=["RRTConnect", "LBKPIECE1"], default="RRTConnect")
     p.add_argument("--timeout-s", type=float, default=1.0, help="planning time per motion (default 1)")

@@ -25,7 +25,7 @@ def test_reaches_targets_made_by_fk_of_free_configurations(twin, ik, rng):
         got = twin.state(r.q)
         assert np.linalg.norm(got.magnet_pos - s.magnet_pos) < 1e-5
         assert angle_between(got.magnet_axis, s.magnet_axis) < 1e-5
-        assert np.all(r.q >= lo - 1e-9) and np.all(r.q <= hi + 1e-9)
+        assert np.all(r.q >= lo) and np.all(r.q <= hi)  # exactly in range: the twin refuses anything else
         assert ik.checker.check(r.q).free
         solved += 1
     assert solved >= 15

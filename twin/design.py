@@ -250,7 +250,7 @@ class FieldDesigner:
         for _ in range(max_iterations):
             err = self.field_task.compute_error(cfg)
             if np.linalg.norm(err) < 2e-3:  # 2 uT
-                return cfg.q[self._qadr].copy()
+                return np.clip(cfg.q[self._qadr], *self.twin.joint_range.T)
             try:
                 v = mink.solve_ik(cfg, tasks, dt=1.0, solver="daqp", damping=1e-4, limits=self.limits_qp)
             except mink.exceptions.NoSolutionFound:

@@ -101,7 +101,9 @@ class PoseIK:
             pos_err, ax_err = self._errors(target_pos, target_axis)
             if pos_err < self.position_tolerance_m and ax_err < self.axis_tolerance_rad:
                 break
-        return cfg.q[self._qadr].copy(), pos_err, ax_err, it
+        # mink's limit keeps q in range up to round-off; clip so no caller ever sees 2.53 + 1e-9 rad
+        q = np.clip(cfg.q[self._qadr], self._range[:, 0], self._range[:, 1])
+        return q, pos_err, ax_err, it
 
     def solve(self, target_pos, target_axis, q_start=None) -> IKResult:
         """Joint configuration putting the magnet centre at ``target_pos`` with its x axis along
