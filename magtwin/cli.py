@@ -308,7 +308,7 @@ def _targets_grid(args):
 
     path = Path(args.targets)
     if not path.is_file():
-        raise MagtwinError(f"--targets must be octant, full or a CSV file; {path} does not exist")
+        raise MagtwinError(f"--targets must be octant, full or a CSV file; {path} is not a file")
     with path.open() as f:
         rows = list(csv.DictReader(f))
     if not rows or not {"alpha_y_deg", "alpha_z_deg"} <= set(rows[0]):
@@ -510,9 +510,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_design)
 
-    from calibration.commands import add_commands
+    from bridge.commands import add_commands as add_bridge_commands
+    from calibration.commands import add_commands as add_calibration_commands
 
-    add_commands(sub, common, _Parser)
+    add_calibration_commands(sub, common, _Parser)
+    add_bridge_commands(sub, common, _Parser)
 
     scene = sub.add_parser("scene", help="manage scenes").add_subparsers(dest="scene_command", required=True,
                                                                           parser_class=_Parser)

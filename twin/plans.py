@@ -58,19 +58,39 @@ def setup_fingerprint(twin, calibration: str | None = None) -> dict:
     }
 
 
+def _first_difference(a, b, path=""):
+    """Path and values of the first difference between two JSON-like values (numbers to 1e-9 relative)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            diff = _first_difference(a.get(key), b.get(key), f"{path}.{key}" if path else key)
+            if diff:
+                return diff
+        return None
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        if len(a) != len(b):
+            return path, a, b
+        for k, (x, y) in enumerate(zip(a, b)):
+            diff = _first_difference(x, y, f"{path}[{k}]")
+            if diff:
+                return path, a, b
+        return None
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return None if np.isclose(a, b, rtol=1e-9, atol=1e-12) else (path, a, b)
+    return None if a == b else (path, a, b)
+
+
 def check_setup(plan: dict, fingerprint: dict) -> None:
     """PlanError naming the first field where the plan's setup differs from ``fingerprint``."""
     made_for = plan.get("setup", {})
     for key, value in fingerprint.items():
-        theirs = made_for.get(key)
-        same = (np.allclose(theirs, value, atol=1e-9) if key in ("sensor_position_m", "sensor_rotation",
-                                                                   "background_T") and theirs is not None
-                else theirs == value)
-        if not same:
+        diff = _first_difference(made_for.get(key), value, key)
+        if diff:
+            where, theirs, ours = diff
             what = {"scene_sha256": "scene geometry", "tool": "magnet tool"}.get(key, key.replace("_", " "))
-            shown = (theirs, value) if key not in ("tool", "scene_sha256") else ("(plan's)", "(current)")
-            raise PlanError(f"plan was made for another {what}: plan has {shown[0]}, the current setup "
-                            f"{shown[1]}; re-plan for this setup")
+            if key == "scene_sha256":
+                theirs, ours = theirs[:12] if theirs else theirs, ours[:12]
+            raise PlanError(f"plan was made for another {what} ({where}: plan {theirs}, current setup {ours}); "
+                            f"re-plan for this setup")
 
 
 @dataclass

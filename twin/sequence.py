@@ -6,7 +6,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.ik import HOME, PoseIK
-from twin.planning import ACCELERATION_LIMITS, VELOCITY_LIMITS, plan_path, time_parameterize
+from twin.planning import ACCELERATION_LIMITS, VELOCITY_LIMITS, densify, plan_path, time_parameterize
+
+# No joint moves more than this between two via-points of a plan. Each via-point is one command to the arm,
+# and the arm's own controller interpolates a command as it likes (MoveIt on the Ned2): short commands keep
+# the executed path next to the polyline the twin validated. The bridge's safety gate refuses longer steps.
+PLAN_STEP_RAD = 0.25
 from twin.plans import Plan, setup_fingerprint
 
 
@@ -52,10 +57,11 @@ def plan_sequence(twin, stops, *, planner: str = "RRTConnect", timeout_s: float 
         if not result.ok:
             plan.skipped.append({"label": stop.label, "reason": f"motion: {result.reason}"})
             continue
-        trajectory = time_parameterize(result.path)
+        path = densify(result.path, PLAN_STEP_RAD)
+        trajectory = time_parameterize(path)
         index = len(plan.waypoints)
         times = (t_prev + trajectory.times).round(6)
-        plan.segments.append({"from": index - 1, "to": index, "q_rad": result.path.round(9).tolist(),
+        plan.segments.append({"from": index - 1, "to": index, "q_rad": path.round(9).tolist(),
                               "t_s": times.tolist()})
         t_prev = float(times[-1])
         q = np.asarray(stop.q, float)

@@ -1,0 +1,162 @@
+"""Hall sensors: the interface, the simulated TLE493D, and the serial reader for the 2GO kit.
+
+Readings are in the sensor frame, tesla. ``read(n)`` averages n samples; a saturated sample (|B| component at
+the +-160 mT linear limit) is reported, not averaged away.
+"""
+from __future__ import annotations
+
+import re
+import termios
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge.robot import ConnectionLost
+from twin.errors import MagtwinError
+
+LSB_T = 0.13e-3  # full range, 7.7 LSB/mT (physics.md section 6)
+SATURATION_T = 160e-3
+NOISE_T = 0.1e-3
+
+
+class HallError(MagtwinError):
+    """The sensor gave no usable reading."""
+
+
+@dataclass(frozen=True)
+class HallReading:
+    B_T: np.ndarray  # mean, sensor frame
+    std_T: np.ndarray
+    n: int
+    saturated: bool
+    garbage_lines: int = 0
+
+
+class HallSensor(ABC):
+    @abstractmethod
+    def read(self, n: int = 8) -> HallReading: ...
+
+    def close(self) -> None:
+        pass
+
+
+class SimHall(HallSensor):
+    """The twin's field at the sensor for the robot's current joints, plus noise, LSB quantisation and
+    saturation at +-160 mT (the TLE493D's linear range)."""
+
+    def __init__(self, twin, robot, noise_T: float = NOISE_T, lsb_T: float = LSB_T, seed: int = 0):
+        self.twin, self.robot = twin, robot
+        self.noise_T, self.lsb_T = noise_T, lsb_T
+        self.rng = np.random.default_rng(seed)
+
+    def true_field(self) -> np.ndarray:
+        return self.twin.state(self.robot.joints()).B_sensor
+
+    def read(self, n: int = 8) -> HallReading:
+        B = self.true_field()
+        samples = np.clip(B + self.rng.normal(0, self.noise_T, (n, 3)), -SATURATION_T, SATURATION_T)
+        if self.lsb_T > 0:
+            samples = np.round(samples / self.lsb_T) * self.lsb_T
+        return HallReading(samples.mean(0), samples.std(0), n, bool(np.any(np.abs(samples) >= SATURATION_T)))
+
+
+# --- serial -------------------------------------------------------------------------------------------------
+
+_VALUE = re.compile(r"Value\s+([XYZ])\s+is:\s*([-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)\s*mT", re.I)
+_NUM = r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?"
+_SEMI = re.compile(rf"^\s*({_NUM})\s*;\s*({_NUM})\s*;\s*({_NUM})\s*$")
+_CSV = re.compile(rf"^\s*(\d+)\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*(?:,\s*({_NUM}))?\s*$")
+
+
+class LineParser:
+    """Samples (mT) from the text lines of the three firmwares:
+
+    * Infineon XENSIV TLx493D library example: ``Value X is: -0.65 mT``, ``Value Y is: ...``, ``Value Z is: ...``
+      (with ``Temperature is: ...`` lines between samples);
+    * the old TLE493D ``Cartesian`` example: ``x ; y ; z`` in mT;
+    * magtwin's firmware (``tools/tle493d_2go.ino``): ``t_ms,bx,by,bz,T`` CSV, mT and deg C.
+    Anything else is counted as garbage and skipped."""
+
+    def __init__(self):
+        self._partial: dict[str, float] = {}
+        self.garbage = 0
+
+    def feed(self, line: str):
+        m = _VALUE.search(line)
+        if m:
+            self._partial[m.group(1).upper()] = float(m.group(2))
+            if len(self._partial) == 3:
+                sample = np.array([self._partial["X"], self._partial["Y"], self._partial["Z"]])
+                self._partial = {}
+                return sample
+            return None
+        for pattern, cols in ((_CSV, slice(1, 4)), (_SEMI, slice(0, 3))):
+            m = pattern.match(line)
+            if m:
+                return np.array([float(g) for g in m.groups()[cols]])
+        if line.strip() and not line.strip().lower().startswith("temperature"):
+            self.garbage += 1
+        return None
+
+
+class SerialHall(HallSensor):
+    """A 2GO kit (or any of the firmwares above) on a serial port, read with pyserial. Reconnects when the
+    device disappears and comes back; raises ConnectionLost after ``reconnect_s`` without it."""
+
+    def __init__(self, device: str, baud: int = 115200, timeout_s: float = 2.0, reconnect_s: float = 3.0):
+        self.device, self.baud, self.timeout_s, self.reconnect_s = device, baud, timeout_s, reconnect_s
+        self._port = None
+        self.parser = LineParser()
+
+    def _open(self):
+        import serial
+
+        deadline = time.monotonic() + self.reconnect_s
+        while True:
+            try:
+                self._port = serial.Serial(self.device, self.baud, timeout=0.2)
+                self._port.reset_input_buffer()
+                return
+            except (serial.SerialException, OSError) as err:
+                if time.monotonic() > deadline:
+                    raise ConnectionLost(f"Hall sensor {self.device}: {err}") from None
+                time.sleep(0.1)
+
+    def read(self, n: int = 8) -> HallReading:
+        import serial
+
+        if self._port is None:
+            self._open()
+        else:
+            try:  # lines queued while the arm moved belong to earlier poses: read fresh samples only
+                self._port.reset_input_buffer()
+            except (serial.SerialException, OSError, termios.error):  # termios: the tty went away
+                self._port = None
+                self._open()
+        self.parser = LineParser()  # a partial 'Value X/Y/Z' block from before the flush is dropped
+        samples, garbage0 = [], 0
+        deadline = time.monotonic() + self.timeout_s
+        while len(samples) < n:
+            if time.monotonic() > deadline:
+                raise HallError(f"Hall sensor {self.device}: {len(samples)} of {n} samples in {self.timeout_s:g} s "
+                                f"({self.parser.garbage} unreadable lines)")
+            try:
+                raw = self._port.readline()
+            except (serial.SerialException, OSError, termios.error):
+                self._port = None
+                self._open()  # raises ConnectionLost when it does not come back
+                continue
+            if not raw:
+                continue
+            sample = self.parser.feed(raw.decode("utf-8", "replace"))
+            if sample is not None:
+                samples.append(sample)
+        s = np.array(samples) * 1e-3
+        return HallReading(s.mean(0), s.std(0), n, bool(np.any(np.abs(s) >= SATURATION_T)), self.parser.garbage)
+
+    def close(self) -> None:
+        if self._port is not None:
+            self._port.close()
+            self._port = None

@@ -1,0 +1,148 @@
+"""The ``sim`` backend: the twin stepped as a physical simulation.
+
+Position servos (the MJCF actuators) track the commanded trajectory under gravity with the tool's mass; the
+trajectory is the rest-to-rest profile of ``twin.planning`` under the Ned2's velocity and acceleration limits
+(scaled by ``speed``), so a move takes the time the real arm takes and shows the servos' tracking error.
+``holding_torques`` reports the torque each joint needs to hold the magnet against the motors' limits.
+Learning mode switches the servos off; ``set_joints_by_hand`` then moves the arm as a hand would.
+``time_scale`` = 1 runs in real time (emulators), 0 as fast as the CPU goes (tests).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import mujoco
+import numpy as np
+
+from bridge.robot import RobotError, RobotLink
+from twin.collision import CollisionChecker
+from twin.model import build_model
+from twin.planning import ACCELERATION_LIMITS, VELOCITY_LIMITS, time_parameterize
+
+SETTLE_S = 0.3
+
+
+class SimRobot(RobotLink):
+    name = "sim"
+
+    def __init__(self, setup=None, q0=(0.0, 0.5, -1.25, 0.0, 0.0, 0.0), time_scale: float = 0.0):
+        self.assembly = build_model(setup)
+        self.model = self.assembly.model
+        self.data = mujoco.MjData(self.model)
+        self.checker = CollisionChecker(self.assembly)
+        self._adr = self.assembly.joint_qpos
+        self._dof = self.assembly.joint_dof
+        self.time_scale = time_scale
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._learning = False
+        self._collision = False
+        self.calibrated = False
+        self.max_tracking_error = 0.0
+        self.data.qpos[self._adr] = q0
+        self.data.ctrl[:] = q0
+        mujoco.mj_forward(self.model, self.data)
+
+    # --- RobotLink ---------------------------------------------------------------------------------------
+    def connect(self) -> None:
+        pass
+
+    def calibrate(self) -> None:
+        self.calibrated = True
+
+    def joints(self) -> np.ndarray:
+        with self._lock:
+            return self.data.qpos[self._adr].copy()
+
+    def move_joints(self, q, speed: float = 1.0) -> None:
+        q = np.asarray(q, float)
+        if not (0 < speed <= 1):
+            raise RobotError(f"speed must be in (0, 1], got {speed}")
+        if self._learning:
+            raise RobotError("the arm is in learning mode (torque off): it cannot move")
+        self._stop.clear()
+        start = self.joints()
+        traj = time_parameterize(np.stack([start, q]), VELOCITY_LIMITS * speed, ACCELERATION_LIMITS * speed)
+        dt = self.model.opt.timestep
+        n_move = int(np.ceil(traj.duration_s / dt))
+        n_settle = int(SETTLE_S / dt)
+        t_wall = time.perf_counter()
+        for k in range(n_move + n_settle):
+            if self._stop.is_set():
+                with self._lock:
+                    self.data.ctrl[:] = self.data.qpos[self._adr]  # hold where it is
+                return
+            with self._lock:
+                target = traj.sample(min(k * dt, traj.duration_s))[0]
+                self.data.ctrl[:] = target
+                mujoco.mj_step(self.model, self.data)
+                err = float(np.max(np.abs(self.data.qpos[self._adr] - target)))
+                self.max_tracking_error = max(self.max_tracking_error, err)
+                if k % 25 == 0 and not self.checker.is_free(self.data.qpos[self._adr]):
+                    self._check_real_contact()
+            if self.time_scale > 0:
+                ahead = (k + 1) * dt * self.time_scale - (time.perf_counter() - t_wall)
+                if ahead > 0:
+                    time.sleep(ahead)
+        self._check_real_contact()
+
+    def _check_real_contact(self) -> None:
+        """The collision flag: a real contact (penetration), as the Ned2's current-based detection would see."""
+        report = self.checker.check(self.data.qpos[self._adr])
+        if any(c.distance_m < 0 for c in report.contacts):
+            self._collision = True
+            self._stop.set()
+
+    def set_learning_mode(self, enabled: bool) -> None:
+        with self._lock:
+            self._learning = bool(enabled)
+            gains = self.model.actuator_gainprm
+            if enabled:
+                self._saved_gains = (gains.copy(), self.model.actuator_biasprm.copy())
+                gains[:, 0] = 0
+                self.model.actuator_biasprm[:, :3] = 0
+            elif hasattr(self, "_saved_gains"):
+                gains[:], self.model.actuator_biasprm[:] = self._saved_gains
+                self.data.ctrl[:] = self.data.qpos[self._adr]
+
+    def learning_mode(self) -> bool:
+        return self._learning
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def collision_detected(self) -> bool:
+        return self._collision
+
+    def clear_collision(self) -> None:
+        self._collision = False
+
+    def close(self) -> None:
+        self.stop()
+
+    # --- simulation side ---------------------------------------------------------------------------------
+    def set_joints_by_hand(self, q) -> None:
+        """Hand-guiding in learning mode: the arm goes where the hand puts it."""
+        if not self._learning:
+            raise RobotError("set_joints_by_hand needs learning mode (torque off)")
+        with self._lock:
+            self.data.qpos[self._adr] = q
+            self.data.qvel[:] = 0
+            mujoco.mj_forward(self.model, self.data)
+
+    def raise_collision(self) -> None:
+        """Fault injection: the arm's collision detection fires."""
+        self._collision = True
+        self._stop.set()
+
+    def holding_torques(self) -> dict:
+        """Torque needed to hold the current pose (gravity with the tool) against each motor's limit."""
+        with self._lock:
+            d = mujoco.MjData(self.model)
+            d.qpos[:] = self.data.qpos
+            mujoco.mj_forward(self.model, d)
+            bias = d.qfrc_bias[self._dof].copy()
+        limit = self.model.actuator_forcerange[:, 1]
+        return {"torque_Nm": bias.tolist(), "limit_Nm": limit.tolist(), "fraction": (np.abs(bias) / limit).tolist(),
+                "holds": bool(np.all(np.abs(bias) < limit))}
