@@ -34,6 +34,7 @@ def add_commands(sub, common, parser_class) -> None:
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     p.add_argument("--speed", type=float, default=0.3, help="fraction of the maximum joint velocity (<= 0.5)")
+    p.add_argument("--rerun", metavar="TARGET", help="live recording: out.rrd, spawn or connect[=ADDR]")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("teach", parents=[common], help="hand-guided teaching in learning mode")
@@ -41,6 +42,7 @@ def add_commands(sub, common, parser_class) -> None:
     p.add_argument("--client", choices=["pyniryo", "pyniryo2"], default="pyniryo")
     p.add_argument("--hall", default="sim")
     p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--rerun", metavar="TARGET", help="live recording: out.rrd, spawn or connect[=ADDR]")
     p.set_defaults(func=cmd_teach)
 
     runlog = sub.add_parser("runlog", help="run-log tools").add_subparsers(dest="runlog_command", required=True,
@@ -146,17 +148,32 @@ def cmd_run(args) -> int:
     check_setup(plan, setup_fingerprint(twin))
     robot = open_robot(args.robot, args.client, twin.setup)
     robot.connect()
+    recorder = _recorder(args, twin)
+    on_state = (lambda q: recorder.log_frame(twin, q, B_pred_T=twin.state(q).B_sensor)) if recorder else None
     try:
         hall = open_hall(args.hall, twin, robot)
-        result = execute_plan(plan, twin, robot, hall, args.out, resume=args.resume, speed=args.speed)
+        result = execute_plan(plan, twin, robot, hall, args.out, resume=args.resume, speed=args.speed,
+                              on_state=on_state)
     finally:
         robot.close()
+        if recorder:
+            recorder.close()
     if result.stopped:
         print(f"magtwin run: stopped safely after {result.completed} of {result.total} waypoints: {result.stopped}; "
               f"log {result.log} (continue with --resume)", file=sys.stderr)
         return 3
     print(f"{result.completed} of {result.total} waypoints done; log {result.log}")
     return 0
+
+
+def _recorder(args, twin):
+    if not getattr(args, "rerun", None):
+        return None
+    from twin.recording import Recorder
+
+    rec = Recorder(args.rerun)
+    rec.log_model(twin)
+    return rec
 
 
 def cmd_teach(args) -> int:
@@ -169,6 +186,7 @@ def cmd_teach(args) -> int:
     robot = open_robot(args.robot, args.client, twin.setup)
     robot.connect()
     session = TeachSession(twin, robot, open_hall(args.hall, twin, robot))
+    recorder = _recorder(args, twin)
     session.start()
     print("learning mode on: guide the arm by hand. Enter = record this pose, q + Enter = finish.", flush=True)
     try:
@@ -177,12 +195,16 @@ def cmd_teach(args) -> int:
                 break
             rec = session.record()
             state = session.poll()
+            if recorder:
+                recorder.log_frame(twin, rec["q"], B_pred_T=rec["B_pred_T"], B_meas_T=rec["B_meas_T"])
             print(f"recorded {rec['label']}: B meas {np.round(rec['B_meas_T'] * 1e3, 3).tolist()} mT, pred "
                   f"{np.round(rec['B_pred_T'] * 1e3, 3).tolist()} mT" + (f"; warning: {state['warning']}"
                                                                           if state["warning"] else ""), flush=True)
         plan, data = session.finish(args.out)
     finally:
         robot.close()
+        if recorder:
+            recorder.close()
     print(f"{len(session.records)} poses: plan {plan}, data {data}")
     return 0
 

@@ -5,8 +5,8 @@ error), the collision flag, the Hall sensor (averaged), and append q_cmd, q_meas
 the run log (fsynced). The measured joints are mirrored into the twin (``on_state`` callback, e.g. a viewer).
 Stops safely (stop command, arm left where it is, log closed with the reason) on: tracking error over
 tolerance, the collision flag, |B_meas - B_pred| over tolerance (a misplaced sample or magnet), sensor
-saturation, a lost connection, a refused motion, Ctrl-C. ``resume`` continues after the last completed
-waypoint, moving there first through a planned, gated path.
+saturation, a lost connection, a refused motion, Ctrl-C. A run starts by moving (planned, gated) to the
+plan's first waypoint; ``resume`` continues after the last completed waypoint, moving there first.
 """
 from __future__ import annotations
 
@@ -66,8 +66,8 @@ def execute_plan(plan: dict, twin, robot, hall, run_dir: Path | str, *, resume: 
     try:
         log.append({"type": "resume" if resume else "start", "setup": plan["setup"], "n_waypoints": len(waypoints),
                     "robot": robot.name, "completed": sorted(done)})
-        if resume and done:
-            _return_to(twin, robot, gate, np.array(waypoints[max(done)]["q_rad"]), speed, log)
+        # start from the plan's start (or the last completed waypoint): a planned, gated move there first
+        _return_to(twin, robot, gate, np.array(waypoints[max(done) if done else 0]["q_rad"]), speed, log)
         for w in waypoints[1:]:
             i = w["index"]
             if i in done:
@@ -121,13 +121,13 @@ def execute_plan(plan: dict, twin, robot, hall, run_dir: Path | str, *, resume: 
 
 
 def _return_to(twin, robot, gate, q_target, speed, log) -> None:
-    """On resume: a planned, gated path from wherever the arm is to the last completed waypoint."""
+    """A planned, gated path from wherever the arm is to where the run (re)starts."""
     q_now = robot.joints()
     if np.max(np.abs(q_now - q_target)) < 1e-3:
         return
-    result = plan_path(gate.checker, twin.joint_range, q_now, q_target)
+    result = plan_path(gate.checker, twin.planning_range, q_now, q_target)
     if not result.ok:
-        raise RunStopped(f"cannot plan back to the last completed waypoint: {result.reason}")
+        raise RunStopped(f"cannot plan a path to the run's starting waypoint: {result.reason}")
     via = gate.check(q_now, densify(result.path, PLAN_STEP_RAD)[1:], speed)
     for q in via:
         robot.move_joints(q, speed)

@@ -151,6 +151,9 @@ def cmd_scan(args) -> int:
     result = run_scan(twin, field_T=field_T, distance_m=distance, alpha_y=ay, alpha_z=az, errors=errors)
     summary = result.summary()
     summary["distance_mm"] = result.points[0].distance_m * 1e3
+    ok = [p for p in result.points if p.reachable]
+    _record_poses(args, twin, np.array([p.q for p in ok]), np.array([p.B_achieved for p in ok]) if ok else None,
+                  np.array([p.B_design for p in ok]) if ok else None)
     if args.out:
         out = Path(args.out)
         header, rows = result_table(result)
@@ -341,6 +344,8 @@ def cmd_plan(args) -> int:
             scan.points.append(one.points[0])
     plan = plan_sequence(twin, scan, planner=args.planner, timeout_s=args.timeout_s)
     plan.save(args.out)
+    Q = np.vstack([np.array(seg["q_rad"]) for seg in plan.segments]) if plan.segments else np.empty((0, 6))
+    _record_poses(args, twin, Q, twin.states(Q).B_sensor if len(Q) else None)
     duration = plan.waypoints[-1]["t_s"]
     print(f"{len(plan.waypoints) - 1} targets planned ({len(plan.skipped)} skipped), {duration:.1f} s of motion; "
           f"written to {args.out}")
@@ -385,6 +390,9 @@ def cmd_design(args) -> int:
     designer.validate_target(np.array([args.field_mT * 1e-3, 0, 0]))  # refuse an unmakeable |B| before the grid
     result = run_design(twin, args.field_mT * 1e-3, ay, az, methods, designer)
     summary = result.summary()
+    done = [p.auto for p in result.points if p.covered(p.auto)]
+    _record_poses(args, twin, np.array([d.q for d in done]), np.array([d.B_achieved for d in done]) if done else None,
+                  np.array([d.B_target for d in done]) if done else None)
     summary["scene"] = str(args.scene)
     if args.out:
         out = Path(args.out)
@@ -413,6 +421,21 @@ def cmd_design(args) -> int:
     return 0
 
 
+def _rerun_option(p) -> None:
+    p.add_argument("--rerun", metavar="TARGET", help="record to rerun: out.rrd, spawn, or connect[=ADDR]")
+
+
+def _record_poses(args, twin, Q, B_pred=None, B_target=None) -> None:
+    if not getattr(args, "rerun", None) or len(Q) == 0:
+        return
+    from twin.recording import Recorder
+
+    rec = Recorder(args.rerun)
+    rec.log_model(twin)
+    rec.log_trajectory(twin, Q, B_pred_T=B_pred, B_target_T=B_target)
+    rec.close()
+
+
 def _field_or_distance(p) -> None:
     amount = p.add_mutually_exclusive_group()
     amount.add_argument("--field-mT", type=float, default=5.0, help="|B| on the magnet axis at the sensor (default 5 mT)")
@@ -424,6 +447,24 @@ def _field_and_distance(args) -> tuple[float | None, float | None]:
     if args.distance_mm is not None:
         return None, args.distance_mm * 1e-3
     return args.field_mT * 1e-3, None
+
+
+def cmd_rehearse(args) -> int:
+    from magtwin.experiment import load_experiment
+    from magtwin.rehearse import run_rehearsal
+
+    exp = load_experiment(args.experiment, scene=args.scene)
+    s = run_rehearsal(exp, args.out, recorder_target=args.rerun)
+    c, sc, nv, f = s["calibration"], s["scan"], s["nv"], s["final"]
+    print(f"rehearsal in {s['seconds']:.0f} s -> {args.out}/report.md")
+    print(f"  calibration: alpha_y offset {c['rotation_offset_deg'][1]:.2f} deg (true {c['rotation_true_deg'][1]:g}), "
+          f"residual {c['residual_rms_before_mT']:.2f} -> {c['residual_rms_after_mT']:.3f} mT")
+    print(f"  octant: coverage {100 * sc['coverage']['auto']:.0f} % (axis-aligned {100 * sc['coverage']['axis']:.0f} %), "
+          f"measured mean angular error {sc['angle_error_deg_mean']:.2f} deg (paper 2.9)")
+    print(f"  NV: adaptive {nv['adaptive']['n_points']} ODMR points, error {nv['adaptive']['error_deg']:.2f} deg")
+    if f.get("ok"):
+        print(f"  final: field {f['angle_to_nv_axis_deg']:.2f} deg from the NV axis, |B| error {f['magnitude_error_mT']:.3f} mT")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -454,6 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the error model")
     p.add_argument("--out", metavar="DIR", help="write scan.csv, scan.png and summary.json here")
     p.add_argument("--json", action="store_true")
+    _rerun_option(p)
     p.set_defaults(func=cmd_scan)
 
     p = sub.add_parser("ramp", parents=[common], help="linear |B| ramp along one direction (seed paper Fig. 2C)")
@@ -497,6 +539,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--planner", choices=["RRTConnect", "LBKPIECE1"], default="RRTConnect")
     p.add_argument("--timeout-s", type=float, default=1.0, help="planning time per motion (default 1)")
     p.add_argument("--out", required=True, metavar="PLAN.json")
+    _rerun_option(p)
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("design", parents=[common], help="collision-free field design over the sphere (Fig. 3B-E and beyond)")
@@ -508,7 +551,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--planner", choices=["RRTConnect", "LBKPIECE1"], default="RRTConnect")
     p.add_argument("--out", metavar="DIR", help="write design.csv, design.png, plan.json and summary.json here")
     p.add_argument("--json", action="store_true")
+    _rerun_option(p)
     p.set_defaults(func=cmd_design)
+
+    p = sub.add_parser("rehearse", help="the whole experiment on the simulated bench (the main job)")
+    p.add_argument("--scene", help="override the experiment's scene (default confocal)")
+    p.add_argument("--experiment", metavar="FILE.toml", help="experiment file (default assets/experiments/default.toml)")
+    p.add_argument("--out", default="rehearsal", metavar="DIR", help="output folder (default ./rehearsal)")
+    p.add_argument("--rerun", metavar="TARGET", help="out.rrd, spawn or connect[=ADDR] (default DIR/rehearsal.rrd)")
+    p.set_defaults(func=cmd_rehearse)
 
     from bridge.commands import add_commands as add_bridge_commands
     from calibration.commands import add_commands as add_calibration_commands

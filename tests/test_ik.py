@@ -13,7 +13,7 @@ def ik(twin):
 
 
 def test_reaches_targets_made_by_fk_of_free_configurations(twin, ik, rng):
-    lo, hi = twin.joint_range.T
+    lo, hi = twin.planning_range.T  # the range IK works in (the safety gate's margin inside the limits)
     solved = 0
     for _ in range(40):
         q = rng.uniform(lo, hi)

@@ -8,7 +8,7 @@ from twin.planning import (ACCELERATION_LIMITS, MAX_STEP_RAD, VELOCITY_LIMITS, P
 
 
 def _free_configs(twin, checker, rng, n):
-    lo, hi = twin.joint_range.T
+    lo, hi = twin.planning_range.T
     out = []
     while len(out) < n:
         q = rng.uniform(lo, hi)
@@ -30,7 +30,7 @@ def test_random_problems_give_densely_valid_paths(scene, planner, rng):
             problems.append((a, b))
     solved = planned = 0
     for a, b in problems:
-        r = plan_path(checker, t.joint_range, a, b, planner, timeout_s=1.0)
+        r = plan_path(checker, t.planning_range, a, b, planner, timeout_s=1.0)
         if not r.ok:
             continue
         solved += 1

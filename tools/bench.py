@@ -118,7 +118,7 @@ def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
     twin = Twin(Setup(scene="confocal"))
     checker = CollisionChecker(twin.assembly)
     rng = np.random.default_rng(7)
-    lo, hi = twin.joint_range.T
+    lo, hi = twin.planning_range.T
     configs = []
     while len(configs) < 2 * n:
         q = rng.uniform(lo, hi)
@@ -133,7 +133,7 @@ def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
     for planner in PLANNERS:
         ms, ok = [], 0
         for a, b in pairs:
-            r = plan_path(checker, twin.joint_range, a, b, planner, timeout_s)
+            r = plan_path(checker, twin.planning_range, a, b, planner, timeout_s)
             ms.append(r.planning_time_s * 1e3)
             ok += r.ok and r.planning_time_s <= timeout_s * 1.05
         ms = np.array(ms)
@@ -143,9 +143,10 @@ def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
 
 
 def _fk_targets(twin, checker, n, seed=0):
-    """Targets made by FK of random collision-free configurations: reachable by construction."""
+    """Targets made by FK of random collision-free configurations inside the planning range (the joint range
+    less the safety gate's margin): reachable by construction."""
     rng = np.random.default_rng(seed)
-    lo, hi = twin.joint_range.T
+    lo, hi = twin.planning_range.T
     out = []
     while len(out) < n:
         q = rng.uniform(lo, hi)

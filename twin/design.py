@@ -33,6 +33,7 @@ from twin.ik import HOME, PoseIK
 from twin.rotations import angle_between
 from twin.scan import distance_limits
 from twin.targets import pose_for_field
+from twin.twin import PLANNING_LIMIT_MARGIN_RAD
 from twin.workspace import fibonacci_sphere
 
 SIMILARITY_D_T = 3e-3
@@ -100,10 +101,11 @@ class FieldDesigner:
         self.field_task = FieldTask(twin.field, twin.sensor_pos, self._site, np.zeros(3))
         self.posture = mink.PostureTask(model, cost=1e-2)
         pairs = [([model.geom(g).name for g in self._movable_geoms], [model.geom(g).name for g in self._scene_geoms])]
-        self.limits_qp = [mink.ConfigurationLimit(model, gain=0.95),
+        joint_limit = mink.ConfigurationLimit(model, gain=0.95, min_distance_from_limits=PLANNING_LIMIT_MARGIN_RAD)
+        self.limits_qp = [joint_limit,
                           mink.CollisionAvoidanceLimit(model, pairs, minimum_distance_from_collisions=twin.setup.margin_m + 0.002,
                                                        collision_detection_distance=0.05)] if self._scene_geoms else \
-            [mink.ConfigurationLimit(model, gain=0.95)]
+            [joint_limit]
         self._data = mujoco.MjData(model)
 
     # --- helpers -------------------------------------------------------------------------------------------
@@ -250,7 +252,7 @@ class FieldDesigner:
         for _ in range(max_iterations):
             err = self.field_task.compute_error(cfg)
             if np.linalg.norm(err) < 2e-3:  # 2 uT
-                return np.clip(cfg.q[self._qadr], *self.twin.joint_range.T)
+                return np.clip(cfg.q[self._qadr], *self.twin.planning_range.T)
             try:
                 v = mink.solve_ik(cfg, tasks, dt=1.0, solver="daqp", damping=1e-4, limits=self.limits_qp)
             except mink.exceptions.NoSolutionFound:

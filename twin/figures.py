@@ -200,3 +200,33 @@ def design_figure(result, path: Path, title: str = "") -> Path:
     axes[1].legend(handles, ["axis", "field-ik", "replace", "not covered"], loc="upper left", bbox_to_anchor=(1.01, 1))
     fig.suptitle(f"{title}: S >= 0.95 and <= 1 deg")
     return save_figure(fig, path)
+
+
+def rehearsal_figures(summary: dict, out: Path) -> list[Path]:
+    """Calibration (fitted vs true offsets) and NV (error and sigma per run) figures for the report."""
+    out = Path(out)
+    c = summary["calibration"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    names = ["rot x", "rot y (alpha_y)", "rot z (alpha_z)"]
+    axes[0].bar(np.arange(3) - 0.2, c["rotation_offset_deg"], 0.4, yerr=np.array(c["rotation_sigma_deg"]) * 3,
+                label="fitted (3 sigma)")
+    axes[0].bar(np.arange(3) + 0.2, c["rotation_true_deg"], 0.4, label="true")
+    axes[0].set_xticks(range(3), names)
+    axes[0].set_ylabel("sensor rotation offset (deg)")
+    axes[0].legend()
+    axes[1].bar(["before", "after"], [c["residual_rms_before_mT"], c["residual_rms_after_mT"]], color=["0.6", "tab:green"])
+    axes[1].set_ylabel("Hall residual RMS (mT)")
+    axes[1].set_yscale("log")
+    paths = [save_figure(fig, out / "calibration.png")]
+    nv = summary["nv"]
+    runs = [k for k in ("trajectory_1", "trajectory_2", "adaptive") if nv[k].get("error_deg") is not None]
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    ax.bar(np.arange(len(runs)) - 0.2, [nv[k]["error_deg"] for k in runs], 0.4, label="error vs truth")
+    ax.bar(np.arange(len(runs)) + 0.2, [min(nv[k]["sigma_deg"], 90) for k in runs], 0.4, label="reported 1 sigma")
+    ax.set_xticks(range(len(runs)), [r.replace("_", " ") for r in runs])
+    ax.set_ylabel("deg")
+    ax.set_yscale("log")
+    ax.axhline(1.0, color="red", ls=":", label="1 deg")
+    ax.legend()
+    paths.append(save_figure(fig, out / "nv.png"))
+    return paths

@@ -16,7 +16,7 @@ import numpy as np
 from twin.collision import CollisionChecker, CollisionReport
 from twin.model import MAGNET_SITE
 from twin.rotations import angle_between
-from twin.twin import Twin
+from twin.twin import PLANNING_LIMIT_MARGIN_RAD, Twin
 
 HOME = np.array([0.0, 0.5, -1.25, 0.0, 0.0, 0.0])
 # Elbow/wrist postures tried after the caller's start and the home pose; joint 1 is set to face the target.
@@ -59,10 +59,10 @@ class PoseIK:
         self.configuration = mink.Configuration(model)
         self.position_task = mink.FrameTask(MAGNET_SITE, "site", position_cost=1.0, orientation_cost=0.0)
         self.axis_task = mink.AxisAlignTask(MAGNET_SITE, "site", axis=(1.0, 0.0, 0.0), cost=1.0)
-        self.limits = [mink.ConfigurationLimit(model, gain=0.95)]
+        self.limits = [mink.ConfigurationLimit(model, gain=0.95, min_distance_from_limits=PLANNING_LIMIT_MARGIN_RAD)]
         self._qadr = self.twin.assembly.joint_qpos
         self._site = self.twin.assembly.magnet_site
-        self._range = self.twin.joint_range
+        self._range = self.twin.planning_range
         # Upper bound on the magnet's reach: wrist reach + the rigid wrist-to-magnet distance.
         data = self.twin.data
         self.twin.state(np.zeros(6))

@@ -197,7 +197,7 @@ def _worker(conn, setup) -> None:
             break
         q_start, q_goal, planner, timeout_s, seed = msg
         try:
-            r = plan_path(checker, twin.joint_range, q_start, q_goal, planner, timeout_s, seed)
+            r = plan_path(checker, twin.planning_range, q_start, q_goal, planner, timeout_s, seed)
             conn.send(("ok", (r.ok, r.path, r.reason, r.planning_time_s, r.attempts)))
         except Exception as err:  # noqa: BLE001 - report to the caller, keep serving
             conn.send(("error", f"{type(err).__name__}: {err}"))

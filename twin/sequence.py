@@ -53,7 +53,7 @@ def plan_sequence(twin, stops, *, planner: str = "RRTConnect", timeout_s: float 
         if stop.q is None:
             plan.skipped.append({"label": stop.label, "reason": stop.reason})
             continue
-        result = plan_path(checker, twin.joint_range, q_prev, stop.q, planner, timeout_s)
+        result = plan_path(checker, twin.planning_range, q_prev, stop.q, planner, timeout_s)
         if not result.ok:
             plan.skipped.append({"label": stop.label, "reason": f"motion: {result.reason}"})
             continue

@@ -15,6 +15,8 @@ from twin.field import FieldModel, ToolField
 from twin.model import JOINTS, Assembly, build_model
 from twin.setup import Setup
 
+PLANNING_LIMIT_MARGIN_RAD = 0.012  # IK and plans stay this far from the joint limits (the safety gate: 0.01)
+
 
 @dataclass(frozen=True)
 class TwinState:
@@ -57,6 +59,12 @@ class Twin:
     @property
     def joint_names(self) -> tuple[str, ...]:
         return JOINTS
+
+    @property
+    def planning_range(self) -> np.ndarray:
+        """The joint range shrunk by PLANNING_LIMIT_MARGIN_RAD: what IK and planning use, so that everything they
+        produce passes the bridge's safety gate (which keeps a smaller margin)."""
+        return self.joint_range + [[PLANNING_LIMIT_MARGIN_RAD, -PLANNING_LIMIT_MARGIN_RAD]]
 
     @property
     def joint_range(self) -> np.ndarray:

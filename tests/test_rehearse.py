@@ -1,0 +1,92 @@
+"""The main job: magtwin rehearse, from the command line, and what it writes."""
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+
+@pytest.fixture(scope="module")
+def rehearsal(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rehearsal")
+    p = subprocess.run([sys.executable, "-m", "magtwin", "rehearse", "--out", str(out)], capture_output=True,
+                       text=True, timeout=900)
+    assert p.returncode == 0, p.stderr
+    return out, json.loads((out / "summary.json").read_text()), p
+
+
+def test_summary_shows_every_stage(rehearsal):
+    _, s, p = rehearsal
+    c = s["calibration"]
+    assert abs(c["rotation_offset_deg"][1] - c["rotation_true_deg"][1]) < 3 * c["rotation_sigma_deg"][1] + 0.1
+    assert abs(c["rotation_offset_deg"][1] - 15) < 1  # the paper's 15 deg offset, recovered
+    assert c["residual_rms_after_mT"] < 0.2 * c["residual_rms_before_mT"]
+    sc = s["scan"]
+    assert sc["coverage"]["auto"] > sc["coverage"]["axis"]  # design recovers poses the axis cannot reach
+    assert sc["run_stopped"] is None and sc["n_run"] >= 0.5 * sc["n_targets"]
+    assert sc["angle_error_deg_mean"] < 2.9  # better than the paper's uncalibrated 2.9 deg
+    nv = s["nv"]
+    assert nv["adaptive"]["reached_1deg"] and nv["adaptive"]["error_deg"] < 3
+    f = s["final"]
+    assert f["ok"] and f["angle_to_nv_axis_deg"] < 3 and f["magnitude_error_mT"] < 0.2
+    assert "1/4 calibration run" in p.stderr and "4/4 final pose" in p.stderr  # progress per stage
+
+
+def test_outputs_plans_logs_and_valid_images(rehearsal):
+    out, s, _ = rehearsal
+    for name in ("plan_calibration.json", "plan_scan.json", "plan_final.json", "cal.toml", "report.md",
+                 "rehearsal.rrd"):
+        assert (out / name).is_file(), name
+    for run in ("run_calibration", "run_scan", "run_final"):
+        assert (out / run / "run.jsonl").stat().st_size > 0
+    for png in s["figures"]:
+        img = Image.open(out / png)
+        img.verify()
+        assert img.size[0] > 200 and img.size[1] > 200
+
+
+def test_report_numbers_equal_the_summary(rehearsal):
+    out, s, _ = rehearsal
+    text = (out / "report.md").read_text()
+    c, sc, f = s["calibration"], s["scan"], s["final"]
+    expected = [f"{c['rotation_offset_deg'][1]:.2f} +- {c['rotation_sigma_deg'][1]:.2f}",
+                f"{c['polarization_scale']:.4f}", f"{sc['angle_error_deg_mean']:.2f}", f"{sc['similarity_mean']:.3f}",
+                f"{100 * sc['coverage']['auto']:.0f} %", f"{f['angle_to_nv_axis_deg']:.2f}",
+                f"{f['magnitude_error_mT']:.3f}", f"{s['nv']['adaptive']['error_deg']:.2f}"]
+    for value in expected:
+        assert value in text, value
+    for png in re.findall(r"\]\(([^)]+\.png)\)", text):
+        assert (out / png).is_file()
+
+
+def test_recording_verifies_and_holds_the_entities(rehearsal):
+    out, _, _ = rehearsal
+    rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    v = subprocess.run([rerun, "rrd", "verify", str(out / "rehearsal.rrd")], capture_output=True, text=True, timeout=120)
+    assert v.returncode == 0, v.stderr
+    printed = subprocess.run([rerun, "rrd", "print", str(out / "rehearsal.rrd")], capture_output=True, text=True,
+                             timeout=120).stdout
+    for entity in ("world/arm_link", "world/hand_link", "world/tool/magnet_tool", "world/scene/objective_0",
+                   "world/field/measured", "world/field/predicted", "plots/B/x/measured", "plots/B/z/predicted",
+                   "plots/joints/joint_1", "maps/design", "world/sensor"):
+        assert entity in printed, entity
+
+
+@pytest.mark.parametrize("content, says", [
+    ("[bench]\nfoo = 1\n", "unknown key 'bench.foo'"),
+    ("[targets]\nstep_deg = \"ten\"\n", "targets.step_deg"),
+    ("[experiment]\nscene = \"nowhere\"\n", "experiment.scene: unknown scene 'nowhere'"),
+    ("[nv]\naxis = [1, 2]\n", "nv.axis"),
+])
+def test_broken_experiment_file(tmp_path, content, says):
+    path = tmp_path / "exp.toml"
+    path.write_text(content)
+    p = subprocess.run([sys.executable, "-m", "magtwin", "rehearse", "--experiment", str(path), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and says in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not (tmp_path / "o").exists()
