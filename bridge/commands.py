@@ -18,6 +18,7 @@ def add_commands(sub, common, parser_class) -> None:
     p = emulate.add_parser("ned2", parents=[common], help="a virtual Ned2 serving the pyniryo TCP protocol")
     p.add_argument("--port", type=int, default=40001)
     p.add_argument("--state-port", type=int, default=40011, help="read-only joint state for the Hall emulator")
+    p.add_argument("--rosbridge-port", type=int, default=9090, help="rosbridge for pyniryo2 (0: none)")
     p.add_argument("--time-scale", type=float, default=1.0, help="1 = real time, 0 = as fast as possible")
     p.set_defaults(func=cmd_emulate_ned2)
     p = emulate.add_parser("hall", parents=[common], help="a virtual 2GO kit on a pseudo-terminal")
@@ -71,7 +72,10 @@ def open_robot(spec: str, client: str, setup):
 
         return SimRobot(setup)
     if client == "pyniryo2":
-        raise ConfigError("the pyniryo2 (rosbridge) backend is not available yet in this magtwin: use --client pyniryo")
+        from bridge.pyniryo2_link import PyNiryo2Link
+
+        host, port = _host_port(spec, 9090)
+        return PyNiryo2Link(host, port)
     from bridge.pyniryo_link import PyNiryoLink
 
     host, port = _host_port(spec, 40001)
@@ -108,10 +112,18 @@ def cmd_emulate_ned2(args) -> int:
 
     emu = Ned2Emulator(setup_from_args(args), port=args.port, state_port=args.state_port,
                        time_scale=args.time_scale).start()
+    rosbridge = None
+    if args.rosbridge_port:
+        from bridge.emulator_rosbridge import RosbridgeEmulator
+
+        rosbridge = RosbridgeEmulator(emu.sim, port=args.rosbridge_port).start()
     try:
-        _wait_for_ctrl_c(f"Ned2 emulator: pyniryo TCP on 127.0.0.1:{emu.port}, joint state on 127.0.0.1:"
-                         f"{emu.state_port} (Ctrl-C to stop)")
+        _wait_for_ctrl_c(f"Ned2 emulator: pyniryo TCP on 127.0.0.1:{emu.port}, "
+                         + (f"rosbridge (pyniryo2) on 127.0.0.1:{rosbridge.port}, " if rosbridge else "")
+                         + f"joint state on 127.0.0.1:{emu.state_port} (Ctrl-C to stop)")
     finally:
+        if rosbridge:
+            rosbridge.stop()
         emu.stop()
     print("Ned2 emulator stopped", flush=True)
     return 0

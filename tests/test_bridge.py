@@ -47,9 +47,13 @@ def emulator():
         yield emu
 
 
-def _link(kind, emu=None):
+def _link(kind, emu=None, rosbridge=None):
     if kind == "sim":
         return SimRobot()
+    if kind == "pyniryo2":
+        from bridge.pyniryo2_link import PyNiryo2Link
+
+        return PyNiryo2Link("127.0.0.1", rosbridge.port)
     from bridge.pyniryo_link import PyNiryoLink
 
     return PyNiryoLink("127.0.0.1", emu.port, call_timeout_s=5)
@@ -57,9 +61,12 @@ def _link(kind, emu=None):
 
 # --- the same backend suite for every backend ----------------------------------------------------------------
 
-@pytest.mark.parametrize("kind", ["sim", "pyniryo"])
+@pytest.mark.parametrize("kind", ["sim", "pyniryo", "pyniryo2"])
 def test_backend_suite(kind, emulator):
-    link = _link(kind, emulator)
+    from bridge.emulator_rosbridge import RosbridgeEmulator
+
+    rosbridge = RosbridgeEmulator(emulator.sim, port=0).start() if kind == "pyniryo2" else None
+    link = _link(kind, emulator, rosbridge)
     link.connect()
     try:
         link.calibrate()
@@ -76,6 +83,8 @@ def test_backend_suite(kind, emulator):
         link.stop()
     finally:
         link.close()
+        if rosbridge:
+            rosbridge.stop()
 
 
 def test_string_booleans_are_parsed_not_truthy():
@@ -145,23 +154,28 @@ def test_run_20_waypoints_with_pyniryo_and_serial_hall(twin, plan20, emulator, t
     assert len(emulator.moves) == sum(len(s["q_rad"]) - 1 for s in plan20["segments"])
 
 
-def test_cli_emulators_and_run(twin, plan20, tmp_path):
-    """magtwin emulate ned2 + magtwin emulate hall + magtwin run, as separate processes."""
+@pytest.mark.parametrize("client", ["pyniryo", "pyniryo2"])
+def test_cli_emulators_and_run(twin, plan20, tmp_path, client):
+    """magtwin emulate ned2 + magtwin emulate hall + magtwin run, as separate processes, with either client."""
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan20))
     ned2 = subprocess.Popen([sys.executable, "-m", "magtwin", "emulate", "ned2", "--port", "41301", "--state-port",
-                             "41311", "--time-scale", "0"], stdout=subprocess.PIPE, text=True)
+                             "41311", "--rosbridge-port", "41321", "--time-scale", "0"], stdout=subprocess.PIPE, text=True)
     link = tmp_path / "hall-tty"
     hall = subprocess.Popen([sys.executable, "-m", "magtwin", "emulate", "hall", "--robot-state", "127.0.0.1:41311",
                              "--link", str(link)], stdout=subprocess.PIPE, text=True)
     try:
         assert "pyniryo TCP on 127.0.0.1:41301" in ned2.stdout.readline()
         assert "2GO kit on" in hall.stdout.readline()
-        p = subprocess.run([sys.executable, "-m", "magtwin", "run", str(plan_path), "--robot", "127.0.0.1:41301",
-                            "--hall", str(link), "--out", str(tmp_path / "run")], capture_output=True, text=True,
-                           timeout=600)
+        robot = "127.0.0.1:41301" if client == "pyniryo" else "127.0.0.1:41321"
+        p = subprocess.run([sys.executable, "-m", "magtwin", "run", str(plan_path), "--robot", robot, "--client",
+                            client, "--hall", str(link), "--out", str(tmp_path / "run")], capture_output=True,
+                           text=True, timeout=600)
         assert p.returncode == 0, p.stderr
-        assert f"{len(plan20['waypoints']) - 1} of" in p.stdout
+        assert f"{len(plan20['waypoints']) - 1} of {len(plan20['waypoints']) - 1} waypoints done" in p.stdout
+        recs = [r for r in read_records(tmp_path / "run" / LOG_NAME) if r["type"] == "waypoint"]
+        for r in recs:  # measured vs predicted within the noise model (8-sample means, LSB) and servo sag
+            assert np.all(np.abs(np.array(r["B_meas_mT"]) - np.array(r["B_pred_mT"])) < 4 * 0.1 / np.sqrt(8) + 0.18)
     finally:
         for proc in (hall, ned2):
             proc.send_signal(signal.SIGINT)
