@@ -110,13 +110,22 @@ def cmd_emulate_ned2(args) -> int:
 
     from bridge.emulator_ned2 import Ned2Emulator
 
-    emu = Ned2Emulator(setup_from_args(args), port=args.port, state_port=args.state_port,
-                       time_scale=args.time_scale).start()
+    emu = Ned2Emulator(setup_from_args(args), port=args.port, state_port=args.state_port, time_scale=args.time_scale)
+    try:
+        emu.start()
+    except OSError as err:
+        raise ConfigError(f"cannot listen on 127.0.0.1:{args.port} or :{args.state_port} ({err.strerror}): "
+                          f"choose free ports with --port and --state-port") from None
     rosbridge = None
     if args.rosbridge_port:
         from bridge.emulator_rosbridge import RosbridgeEmulator
 
-        rosbridge = RosbridgeEmulator(emu.sim, port=args.rosbridge_port).start()
+        try:
+            rosbridge = RosbridgeEmulator(emu.sim, port=args.rosbridge_port).start()
+        except (OSError, RuntimeError) as err:
+            emu.stop()
+            raise ConfigError(f"cannot serve rosbridge on 127.0.0.1:{args.rosbridge_port} ({err}): choose a free "
+                              f"--rosbridge-port (0 for none)") from None
     try:
         _wait_for_ctrl_c(f"Ned2 emulator: pyniryo TCP on 127.0.0.1:{emu.port}, "
                          + (f"rosbridge (pyniryo2) on 127.0.0.1:{rosbridge.port}, " if rosbridge else "")

@@ -154,20 +154,46 @@ def test_run_20_waypoints_with_pyniryo_and_serial_hall(twin, plan20, emulator, t
     assert len(emulator.moves) == sum(len(s["q_rad"]) - 1 for s in plan20["segments"])
 
 
+def _free_ports(n):
+    import socket
+
+    socks = [socket.socket() for _ in range(n)]
+    for s_ in socks:
+        s_.bind(("127.0.0.1", 0))
+    ports = [s_.getsockname()[1] for s_ in socks]
+    for s_ in socks:
+        s_.close()
+    return ports
+
+
+def test_emulator_port_in_use_is_one_clear_line():
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        p = subprocess.run([sys.executable, "-m", "magtwin", "emulate", "ned2", "--port", str(port), "--rosbridge-port",
+                            "0"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and f"127.0.0.1:{port}" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize("client", ["pyniryo", "pyniryo2"])
 def test_cli_emulators_and_run(twin, plan20, tmp_path, client):
     """magtwin emulate ned2 + magtwin emulate hall + magtwin run, as separate processes, with either client."""
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan20))
-    ned2 = subprocess.Popen([sys.executable, "-m", "magtwin", "emulate", "ned2", "--port", "41301", "--state-port",
-                             "41311", "--rosbridge-port", "41321", "--time-scale", "0"], stdout=subprocess.PIPE, text=True)
+    tcp, state, ros = _free_ports(3)
+    ned2 = subprocess.Popen([sys.executable, "-m", "magtwin", "emulate", "ned2", "--port", str(tcp), "--state-port",
+                             str(state), "--rosbridge-port", str(ros), "--time-scale", "0"], stdout=subprocess.PIPE,
+                            text=True)
     link = tmp_path / "hall-tty"
-    hall = subprocess.Popen([sys.executable, "-m", "magtwin", "emulate", "hall", "--robot-state", "127.0.0.1:41311",
+    hall = subprocess.Popen([sys.executable, "-m", "magtwin", "emulate", "hall", "--robot-state", f"127.0.0.1:{state}",
                              "--link", str(link)], stdout=subprocess.PIPE, text=True)
     try:
-        assert "pyniryo TCP on 127.0.0.1:41301" in ned2.stdout.readline()
+        assert f"pyniryo TCP on 127.0.0.1:{tcp}" in ned2.stdout.readline()
         assert "2GO kit on" in hall.stdout.readline()
-        robot = "127.0.0.1:41301" if client == "pyniryo" else "127.0.0.1:41321"
+        robot = f"127.0.0.1:{tcp}" if client == "pyniryo" else f"127.0.0.1:{ros}"
         p = subprocess.run([sys.executable, "-m", "magtwin", "run", str(plan_path), "--robot", robot, "--client",
                             client, "--hall", str(link), "--out", str(tmp_path / "run")], capture_output=True,
                            text=True, timeout=600)
