@@ -64,6 +64,22 @@ def _bench_setup(nominal_setup, exp, sensor_pos, sensor_rot):
     return replace(nominal_setup, sensor=sensor, tool=tool)
 
 
+REHEARSAL_FILES = ("summary.json", "report.md", "rehearsal.rrd", "cal.toml", "design.png", "calibration.png", "nv.png")
+
+
+def _clear_previous(out: Path) -> None:
+    """A rehearsal replaces the previous rehearsal in the same folder: its own files and run folders only."""
+    import shutil
+
+    if not out.is_dir():
+        return
+    for path in out.iterdir():
+        if path.name in REHEARSAL_FILES or (path.name.startswith("plan_") and path.suffix == ".json"):
+            path.unlink()
+        elif path.is_dir() and path.name.startswith("run_") and (path / "run.jsonl").exists():
+            shutil.rmtree(path)
+
+
 def run_rehearsal(exp, out: Path | str, recorder_target: str | None = None) -> dict:
     from bridge.commands import open_hall, open_robot
     from bridge.hall import SimHall
@@ -87,6 +103,7 @@ def run_rehearsal(exp, out: Path | str, recorder_target: str | None = None) -> d
     from twin.twin import Twin
 
     out = Path(out)
+    _clear_previous(out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     rng = np.random.default_rng(exp.experiment.seed)

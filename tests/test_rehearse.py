@@ -77,6 +77,20 @@ def test_recording_verifies_and_holds_the_entities(rehearsal):
         assert entity in printed, entity
 
 
+def test_a_second_rehearsal_replaces_the_first(rehearsal, tmp_path):
+    from magtwin.rehearse import _clear_previous
+
+    out, _, _ = rehearsal
+    target = tmp_path / "again"
+    import shutil
+
+    shutil.copytree(out, target)
+    (target / "notes.txt").write_text("mine")  # not the rehearsal's: kept
+    _clear_previous(target)
+    left = sorted(p.name for p in target.iterdir())
+    assert left == ["notes.txt"], left
+
+
 @pytest.mark.parametrize("content, says", [
     ("[bench]\nfoo = 1\n", "unknown key 'bench.foo'"),
     ("[targets]\nstep_deg = \"ten\"\n", "targets.step_deg"),
