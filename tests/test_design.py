@@ -99,13 +99,42 @@ def test_bad_targets(confocal, B, says):
         fd.auto(np.array(B, float))
 
 
-def test_design_grid_beats_the_axis_poses(confocal):
+def test_field_ik_covers_the_confocal_octant(confocal):
+    """The acceptance figure on a coarse grid (the 15 and 10 deg grids are in tools/bench.py coverage):
+    field-IK within 0.5 deg and 0.05 mT on >= 95 % of the octant, pole included, each answer free at the
+    margin; the axis-aligned poses manage well under half."""
     t, fd = confocal
-    result = run_design(t, 5e-3, grid(15, 75, 30, "alpha_y"), grid(15, 75, 30, "alpha_z"),
+    result = run_design(t, 5e-3, grid(0, 90, 30, "alpha_y"), grid(0, 90, 30, "alpha_z"),
                         methods=("axis", "field-ik"), designer=fd)
     s = result.summary()
-    assert s["coverage"]["auto"] >= s["coverage"]["axis"]
-    assert s["coverage"]["auto"] > 0.5
+    assert s["n_targets"] == 16
+    assert np.mean([p.designs["field-ik"].within_tolerance for p in result.points]) >= 0.95
+    assert s["coverage"]["axis"] < 0.5
     for p in result.points:
         if p.covered(p.auto):
             assert fd.checker.check(p.auto.q).free
+
+
+def test_field_ik_finds_the_pocket_under_the_objective(confocal):
+    """B straight down, in the confocal scene: the objective sits where the axis pose would, and of ~1100
+    placements making this field only ~280 leave the tool itself clear and a few degrees' pocket (magnet
+    toward -y and the robot, ~48 deg up, pointing along +y) is one the arm reaches free. The survey has to
+    close in on it; the answer has to pass the collision check at the margin."""
+    t, fd = confocal
+    B = np.array([0, 0, -5e-3])
+    assert not fd.axis(B).ok
+    d = fd.field_ik(B)
+    assert d.ok, d.reason
+    assert d.within_tolerance
+    assert CollisionChecker(t.assembly).check(d.q).free
+    assert d.clearance_m >= t.setup.margin_m
+    magnet = t.state(d.q).magnet_pos - t.sensor_pos
+    assert magnet[2] > 0.03 and magnet[1] < 0  # up beside the objective, toward -y
+
+
+def test_a_target_without_a_free_placement_says_why(confocal):
+    """With the largest margin allowed (50 mm) nothing fits in the confocal scene: the reason counts the placements tried."""
+    t = Twin(Setup(scene="confocal", margin_m=0.05))
+    d = FieldDesigner(t).field_ik(np.array([0, 0, -5e-3]))
+    assert not d.ok
+    assert "placements making this field leave the tool clear" in d.reason

@@ -264,6 +264,14 @@ def coverage(step_deg: float = 15.0) -> dict:
         s = res.summary()
         s["seconds"] = time.perf_counter() - t0
         out[f"{scene} az {az[0]}-{az[1]}"] = s
+    # The acceptance grid of the field-IK alone: the paper's 10 deg octant in the confocal scene.
+    twin = Twin(Setup(scene="confocal"))
+    t0 = time.perf_counter()
+    res = run_design(twin, 5e-3, grid(0, 90, 10, "alpha_y"), grid(0, 90, 10, "alpha_z"), methods=("field-ik",))
+    s = res.summary()
+    s["within_0.5deg_0.05mT"] = float(np.mean([p.designs["field-ik"].within_tolerance for p in res.points]))
+    s["seconds"] = time.perf_counter() - t0
+    out["confocal field-ik 10 deg"] = s
     return out
 
 

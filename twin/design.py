@@ -9,8 +9,11 @@ Methods, each returning a ``Design`` checked against the exact model and the MuJ
   model; (iv) it moves along its own axis until |B| is restored (1/r^3 first, then the exact model). Steps
   (iii)-(iv) are repeated once because (iv) turns r. The first displacement whose pose is reachable and free wins.
 * ``field-ik``: beyond the paper, IK on the field itself (``FieldTask``, exact model) with mink's collision
-  avoidance at the margin, from several seeds (the previous waypoint, the axis pose, dipole-inverse poses around
-  the sensor); among the free solutions the one with the best clearance and least joint travel is chosen.
+  avoidance at the margin, from several seeds: the previous waypoint, the axis pose, then the placement survey
+  (``twin.placements``): every placement around the sensor that makes the field exactly (1125 directions),
+  pruned to those whose tool alone is clear of the scene, and pose IK at some of them, first spread over the
+  free region, then closing in on the nearest miss (the one free pocket under the confocal objective is ~10 deg
+  wide). Among the free solutions the one with the best clearance and least joint travel is chosen.
 * ``auto``: axis if it meets the tolerance, else field-ik, else replace.
 
 Similarity as in the paper, with its sign fixed: S = exp(-||B2 - B1||^2 / (2 d^2)), d = 3 mT.
@@ -29,7 +32,8 @@ from scipy.spatial.transform import Rotation
 from twin.errors import ConfigError
 from twin.field import dipole_moment_for_field
 from twin.field_task import FieldTask
-from twin.ik import HOME, PoseIK
+from twin.ik import HOME, SHOULDER, PoseIK
+from twin.placements import RESIDUAL_TOL_T, Placements, ToolClearance, field_placements
 from twin.rotations import angle_between
 from twin.scan import distance_limits
 from twin.targets import pose_for_field
@@ -40,6 +44,9 @@ SIMILARITY_D_T = 3e-3
 METHODS = ("axis", "replace", "field-ik", "auto")
 ANGLE_TOL_RAD = math.radians(0.5)
 AMPLITUDE_TOL_T = 0.05e-3
+MISS_M_PER_RAD = 0.02  # how a pose IK miss weighs angle against distance (1 deg ~ 0.35 mm)
+HARD_TARGET_SEEDS = 120
+SURVEY_DIRECTIONS = 1500  # ~5 deg apart: the free pockets of a crowded scene can be 10 deg wide
 
 
 def similarity(B2, B1, d_T: float = SIMILARITY_D_T) -> float:
@@ -107,6 +114,10 @@ class FieldDesigner:
                                                        collision_detection_distance=0.05)] if self._scene_geoms else \
             [joint_limit]
         self._data = mujoco.MjData(model)
+        self.tool_clearance = ToolClearance(twin.assembly, self._scene_geoms)
+        # Directions from the sensor for the placement survey: not from below the stage's top (> 30 deg down).
+        directions = fibonacci_sphere(SURVEY_DIRECTIONS)
+        self._survey_directions = directions[directions[:, 2] >= -0.5]
 
     # --- helpers -------------------------------------------------------------------------------------------
     def validate_target(self, B_sensor_T) -> np.ndarray:
@@ -157,7 +168,7 @@ class FieldDesigner:
             steps.append({"step": "iii dipole inverse", "position_m": position.tolist(), "axis": axis.tolist()})
 
             def direction_residual(angles):
-                ax = Rotation.from_rotvec(np.cross(axis, _perp(axis)) * 0 + _small_rotvec(axis, angles)).apply(axis)
+                ax = Rotation.from_rotvec(_small_rotvec(axis, angles)).apply(axis)
                 Bw = self.twin.field.world(p, position[None], _frame_with_x(ax)[None])[0]
                 return Bw / np.linalg.norm(Bw) - B_world / np.linalg.norm(B_world)
 
@@ -207,40 +218,79 @@ class FieldDesigner:
                     return self._finish("replace", sol.q, B, steps=steps)
         return self._finish("replace", None, B, f"no free displaced pose among {tried} tried")
 
-    def field_ik(self, B_sensor_T, q_prev=None, max_iterations: int = 80, n_candidates: int = 20,
+    def field_ik(self, B_sensor_T, q_prev=None, max_iterations: int = 80, n_seeds: int = 24,
                  keep: int = 3) -> Design:
         B = self.validate_target(B_sensor_T)
         Bw = self._to_world(B)
         self.field_task.set_target(Bw)
-        seeds = self._field_seeds(B, Bw, q_prev, n_candidates)
-        found = []
-        for seed in seeds:
+        survey: dict = {"found": 0}
+        found, tried = [], 0
+        for seed in self._field_seeds(B, Bw, q_prev, n_seeds, survey):
+            tried += 1
             q = self._descend_field(seed, Bw, max_iterations)
             if q is None or not self.checker.is_free(q):
                 continue
             found.append(q)
+            survey["found"] = len(found)
             if len(found) >= keep:
                 break
         if not found:
-            return self._finish("field-ik", None, B, f"no free solution from {len(seeds)} seeds")
+            return self._finish("field-ik", None, B, f"no free solution from {tried} seeds; {survey['free']} of "
+                                f"{survey['placements']} placements making this field leave the tool clear of the "
+                                f"scene, the arm reached {survey['reached']} of the {survey['tried']} tried")
         ref = np.asarray(q_prev if q_prev is not None else HOME)
         best = max(found, key=lambda q: min(self.clearance(q), 0.03) - 0.01 * np.max(np.abs(q - ref)))
         return self._finish("field-ik", best, B)
 
-    def _field_seeds(self, B, Bw, q_prev, n_candidates):
-        seeds = [np.asarray(q_prev, float)] if q_prev is not None else []
+    def placement_survey(self, Bw) -> tuple[Placements, np.ndarray]:
+        """Every placement making Bw (world) from directions above the stage, with the tool's own clearance."""
+        p = self.twin.sensor_pos
+        placements = field_placements(self.twin.field, p, Bw, self._survey_directions)
+        reach = np.linalg.norm(placements.positions - SHOULDER, axis=1) <= self.ik.reach_m
+        exact = placements.residual_T < RESIDUAL_TOL_T
+        away = np.linalg.norm(placements.positions - p, axis=1) >= self.limits.min_m
+        placements = placements.subset(reach & exact & away)
+        return placements, self.tool_clearance(placements.positions, placements.axes)
+
+    def _field_seeds(self, B, Bw, q_prev, n_seeds, survey: dict):
+        """Seeds, lazily: the previous waypoint, the axis pose, then pose IK at placements whose tool is clear of
+        the scene. The first half of the n_seeds placements spread over the free region (farthest-point order
+        from the one nearest the previous magnet position, so a scan keeps to one side when it can); the second
+        half closes in on the nearest miss so far (a reachable pocket is often a few degrees wide, and the
+        misses around it are near). Placements the arm reaches free are yielded at once; the arm's colliding
+        attempts are kept for last, for the collision-avoiding descent."""
+        if q_prev is not None:
+            yield np.asarray(q_prev, float)
         target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)
-        seeds.append(self.ik.solve(target.magnet_position, target.axis, q_start=q_prev).q)
-        r = target.distance_m
-        for d in fibonacci_sphere(2 * n_candidates):
-            if d[2] < -0.2:  # keep the magnet above (or level with) the sensor: below is the table or stage
+        yield self.quick_ik.solve(target.magnet_position, target.axis, q_start=q_prev).q
+        placements, clearance = self.placement_survey(Bw)
+        free = placements.subset(clearance >= self.twin.setup.margin_m + 0.001)
+        start = self.twin.state(q_prev).magnet_pos if q_prev is not None else target.magnet_position
+        spread = _spread_order(free.positions, start, n_seeds // 2)
+        survey.update(placements=len(placements), free=len(free), tried=0, reached=0)
+        untried = np.ones(len(free), bool)
+        deferred, nearest_miss = [], (np.inf, None)
+        # The budget is n_seeds; while nothing is reached, up to HARD_TARGET_SEEDS (a pocket to close in on).
+        while survey["tried"] < min(n_seeds if survey["reached"] or survey["found"] else HARD_TARGET_SEEDS, len(free)):
+            if survey["tried"] < len(spread):
+                k = spread[survey["tried"]]
+            else:
+                anchor = free.positions[nearest_miss[1]] if nearest_miss[1] is not None else start
+                k = int(np.flatnonzero(untried)[np.argmin(np.linalg.norm(free.positions[untried] - anchor, axis=1))])
+            untried[k] = False
+            survey["tried"] += 1
+            sol = self.quick_ik.solve(free.positions[k], free.axes[k], q_start=q_prev)
+            if sol.ok:
+                survey["reached"] += 1
+                yield sol.q
                 continue
-            position, axis, _ = self._dipole_pose(Bw, self.twin.sensor_pos + r * d, iterations=1)
-            sol = self.quick_ik.solve(position, axis, q_start=q_prev)
             if sol.reason != "out_of_reach":
-                seeds.append(sol.q)
-        seeds.append(HOME)
-        return seeds
+                deferred.append(sol.q)
+            miss = sol.position_error_m + MISS_M_PER_RAD * sol.axis_error_rad
+            if miss < nearest_miss[0]:
+                nearest_miss = (miss, k)
+        yield from deferred
+        yield HOME
 
     def _descend_field(self, q0, Bw, max_iterations):
         cfg = self.configuration
@@ -281,6 +331,18 @@ class FieldDesigner:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
         return {"axis": self.axis, "replace": self.replace, "field-ik": self.field_ik, "auto": self.auto}[method](
             B_sensor_T, q_prev)
+
+
+def _spread_order(points: np.ndarray, start, n: int) -> list[int]:
+    """Farthest-point order over points (N,3), starting from the one nearest start; at most n indices."""
+    if len(points) == 0:
+        return []
+    order = [int(np.argmin(np.linalg.norm(points - start, axis=1)))]
+    gap = np.linalg.norm(points - points[order[0]], axis=1)
+    while len(order) < min(n, len(points)):
+        order.append(int(np.argmax(gap)))
+        gap = np.minimum(gap, np.linalg.norm(points - points[order[-1]], axis=1))
+    return order
 
 
 def _perp(axis) -> np.ndarray:
