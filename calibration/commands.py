@@ -6,6 +6,7 @@ import json
 import numpy as np
 
 from calibration.errors import DataError
+from magtwin.cli import emit
 
 
 def add_commands(sub, common, parser_class) -> None:
@@ -93,13 +94,9 @@ def cmd_odmr_fit(args) -> int:
            "B_mT": float(field_magnitude(*fit.nu_Hz, D, Pi, g) * 1e3)}
     if Pi == 0:
         out["theta_deg"] = float(np.degrees(polar_angle(*fit.nu_Hz, D)))
-    if args.json:
-        print(json.dumps(out, indent=2))
-    else:
-        print(f"nu1 = {out['nu1_MHz']:.4f} +- {out['sigma_nu1_MHz']:.4f} MHz, nu2 = {out['nu2_MHz']:.4f} +- "
-              f"{out['sigma_nu2_MHz']:.4f} MHz; |B| = {out['B_mT']:.4f} mT"
-              + (f", theta = {out['theta_deg']:.2f} deg" if "theta_deg" in out else ""))
-    return 0
+    return emit(args, out, f"nu1 = {out['nu1_MHz']:.4f} +- {out['sigma_nu1_MHz']:.4f} MHz, nu2 = "
+                f"{out['nu2_MHz']:.4f} +- {out['sigma_nu2_MHz']:.4f} MHz; |B| = {out['B_mT']:.4f} mT"
+                + (f", theta = {out['theta_deg']:.2f} deg" if "theta_deg" in out else ""))
 
 
 def read_nv_points(path):
@@ -132,12 +129,8 @@ def cmd_nv_fit(args) -> int:
            "polar_angles_deg": np.degrees(fit.polar_angles).round(4).tolist(),
            "residuals_MHz": (fit.residuals_Hz / 1e6).round(5).tolist(), "method": fit.method, "angle": fit.angle,
            "convention": "n = (cos az cos ay, sin az cos ay, -sin ay), sign chosen with alpha_y in [0, 90] deg"}
-    if args.json:
-        print(json.dumps(out, indent=2))
-    else:
-        print(f"NV axis alpha_y = {out['alpha_y_deg']:.2f} +- {out['sigma_alpha_y_deg']:.2f} deg, alpha_z = "
-              f"{out['alpha_z_deg']:.2f} +- {out['sigma_alpha_z_deg']:.2f} deg; |B| scale {fit.scale:.4f}")
-    return 0
+    return emit(args, out, f"NV axis alpha_y = {out['alpha_y_deg']:.2f} +- {out['sigma_alpha_y_deg']:.2f} deg, "
+                f"alpha_z = {out['alpha_z_deg']:.2f} +- {out['sigma_alpha_z_deg']:.2f} deg; |B| scale {fit.scale:.4f}")
 
 
 def read_hall_data(path):
@@ -200,11 +193,7 @@ def cmd_calibrate_plan(args) -> int:
         plan = plan_sequence(twin, stops)
         plan.save(args.out)
         out["plan_waypoints"] = len(plan.waypoints) - 1
-    if args.json:
-        print(json.dumps(out, indent=2))
-    else:
-        ps = out["predicted_sigma"]
-        print(f"{len(Q)} poses; predicted sigmas: position {np.round(ps['position_mm'], 3)} mm, rotation "
-              f"{np.round(ps['rotation_deg'], 3)} deg, polarization {ps['polarization_scale']:.4f}, offset "
-              f"{np.round(ps['offset_mT'], 4)} mT" + (f"; plan written to {args.out}" if args.out else ""))
-    return 0
+    ps = out["predicted_sigma"]
+    return emit(args, out, f"{len(Q)} poses; predicted sigmas: position {np.round(ps['position_mm'], 3)} mm, "
+                f"rotation {np.round(ps['rotation_deg'], 3)} deg, polarization {ps['polarization_scale']:.4f}, "
+                f"offset {np.round(ps['offset_mT'], 4)} mT" + (f"; plan written to {args.out}" if args.out else ""))

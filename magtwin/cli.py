@@ -68,6 +68,15 @@ def setup_from_args(args: argparse.Namespace) -> Setup:
     return setup
 
 
+def emit(args: argparse.Namespace, summary: dict, line: str, written_to=None) -> int:
+    """A command's result: the summary as JSON with --json, else one line for people (saying where files went)."""
+    if getattr(args, "json", False):
+        print(json.dumps(summary, indent=2))
+    else:
+        print(line + (f"; written to {written_to}" if written_to else ""))
+    return 0
+
+
 def _rounded(x, digits=6):
     return np.round(np.asarray(x, float), digits).tolist()
 
@@ -160,15 +169,10 @@ def cmd_scan(args) -> int:
         write_csv(out / "scan.csv", header, rows)
         scan_figure(result, out / "scan.png")
         write_json(out / "summary.json", summary)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        a = summary["angle_error_deg"]
-        print(f"{summary['n_reachable']}/{summary['n_targets']} reachable at {summary['distance_mm']:.2f} mm; "
-              f"angular error mean {a['mean']:.3f} / median {a['median']:.3f} / max {a['max']:.3f} deg; "
-              f"amplitude error mean {summary['amplitude_error_mT']['mean']:.4f} mT"
-              + (f"; written to {args.out}" if args.out else ""))
-    return 0
+    a = summary["angle_error_deg"]
+    return emit(args, summary, f"{summary['n_reachable']}/{summary['n_targets']} reachable at "
+                f"{summary['distance_mm']:.2f} mm; angular error mean {a['mean']:.3f} / median {a['median']:.3f} / "
+                f"max {a['max']:.3f} deg; amplitude error mean {summary['amplitude_error_mT']['mean']:.4f} mT", args.out)
 
 
 def cmd_ramp(args) -> int:
@@ -198,15 +202,10 @@ def cmd_ramp(args) -> int:
         write_csv(out / "ramp.csv", *ramp_table(steps))
         ramp_figure(twin, steps, out / "ramp.png")
         write_json(out / "summary.json", summary)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(f"{summary['n_steps']} steps {summary['b_min_mT']:.2f}-{summary['b_max_mT']:.2f} mT: max error "
-              f"{summary['distance_only']['max_error_mT']:.4f} mT distance-only "
-              f"({summary['distance_only']['max_error_below_5mT_mT']:.4f} below 5 mT), "
-              f"{summary['tilt_assisted']['max_error_mT']:.5f} mT tilt-assisted"
-              + (f"; written to {args.out}" if args.out else ""))
-    return 0
+    return emit(args, summary, f"{summary['n_steps']} steps {summary['b_min_mT']:.2f}-{summary['b_max_mT']:.2f} mT: "
+                f"max error {summary['distance_only']['max_error_mT']:.4f} mT distance-only "
+                f"({summary['distance_only']['max_error_below_5mT_mT']:.4f} below 5 mT), "
+                f"{summary['tilt_assisted']['max_error_mT']:.5f} mT tilt-assisted", args.out)
 
 
 def cmd_workspace(args) -> int:
@@ -252,13 +251,9 @@ def cmd_workspace(args) -> int:
         write_json(out / "summary.json", {**summary, "slice": {
             "x_m": sl.x.tolist(), "y_m": sl.y.tolist(),
             "dexterity": [[None if np.isnan(d) else d for d in row] for row in sl.dexterity]}})
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(f"reachable TCP volume {summary['volume_m3']:.3f} m^3 at r = {r * 1e3:.1f} mm; dexterity at the "
-              f"sensor {at_sensor:.2f}, slice z = {z * 1e3:.0f} mm mean {summary['slice_dexterity_mean']:.2f}"
-              + (f"; written to {args.out}" if args.out else ""))
-    return 0
+    return emit(args, summary, f"reachable TCP volume {summary['volume_m3']:.3f} m^3 at r = {r * 1e3:.1f} mm; "
+                f"dexterity at the sensor {at_sensor:.2f}, slice z = {z * 1e3:.0f} mm mean "
+                f"{summary['slice_dexterity_mean']:.2f}", args.out)
 
 
 SPHERES = {"octant": ((0.0, 90.0), (0.0, 90.0)), "full": ((-90.0, 90.0), (-180.0, 170.0))}
@@ -290,13 +285,9 @@ def cmd_collisions(args) -> int:
         collision_figure(result, summary, f"{args.scene}: axis-aligned poses at {summary['distance_mm']:.1f} mm",
                          out / "collisions.png")
         write_json(out / "summary.json", summary)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(f"{args.scene}: {summary['n_free']} free, {summary['n_colliding']} colliding, "
-              f"{summary['n_unreachable']} unreachable of {summary['n_targets']} "
-              f"({100 * summary['free_fraction']:.0f} % free)" + (f"; written to {args.out}" if args.out else ""))
-    return 0
+    return emit(args, summary, f"{args.scene}: {summary['n_free']} free, {summary['n_colliding']} colliding, "
+                f"{summary['n_unreachable']} unreachable of {summary['n_targets']} "
+                f"({100 * summary['free_fraction']:.0f} % free)", args.out)
 
 
 def _targets_grid(args):
@@ -413,12 +404,8 @@ def cmd_design(args) -> int:
         plan.save(out / "plan.json")
         summary["plan_waypoints"] = len(plan.waypoints) - 1
         write_json(out / "summary.json", summary)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        cov = ", ".join(f"{m} {100 * v:.0f} %" for m, v in summary["coverage"].items())
-        print(f"{args.scene}: coverage (S >= 0.95, <= 1 deg) {cov}" + (f"; written to {args.out}" if args.out else ""))
-    return 0
+    cov = ", ".join(f"{m} {100 * v:.0f} %" for m, v in summary["coverage"].items())
+    return emit(args, summary, f"{args.scene}: coverage (S >= 0.95, <= 1 deg) {cov}", args.out)
 
 
 def _rerun_option(p) -> None:

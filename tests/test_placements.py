@@ -9,7 +9,8 @@ from twin import Setup, Twin
 from twin.design import FieldDesigner
 from twin.field import dipole_field
 from twin.magnet import ToolSpec
-from twin.placements import ToolClearance, dipole_placements, field_placements, frames_with_x
+from twin.placements import ToolClearance, dipole_placements, field_placements
+from twin.rotations import frames_with_x
 from twin.workspace import fibonacci_sphere
 
 

@@ -34,7 +34,7 @@ from twin.field import dipole_moment_for_field
 from twin.field_task import FieldTask
 from twin.ik import HOME, SHOULDER, PoseIK
 from twin.placements import RESIDUAL_TOL_T, Placements, ToolClearance, field_placements
-from twin.rotations import angle_between
+from twin.rotations import angle_between, frames_with_x
 from twin.scan import distance_limits
 from twin.targets import pose_for_field
 from twin.twin import PLANNING_LIMIT_MARGIN_RAD
@@ -79,10 +79,6 @@ class Design:
     @property
     def within_tolerance(self) -> bool:
         return self.ok and self.angle_error_rad <= ANGLE_TOL_RAD and self.amplitude_error_T <= AMPLITUDE_TOL_T
-
-
-def _frame_with_x(axis) -> np.ndarray:
-    return Rotation.align_vectors([axis], [[1, 0, 0]])[0].as_matrix()
 
 
 class FieldDesigner:
@@ -169,7 +165,7 @@ class FieldDesigner:
 
             def direction_residual(angles):
                 ax = Rotation.from_rotvec(_small_rotvec(axis, angles)).apply(axis)
-                Bw = self.twin.field.world(p, position[None], _frame_with_x(ax)[None])[0]
+                Bw = self.twin.field.world(p, position[None], frames_with_x(ax))[0]
                 return Bw / np.linalg.norm(Bw) - B_world / np.linalg.norm(B_world)
 
             fit = least_squares(direction_residual, np.zeros(2), xtol=1e-12, ftol=1e-12)
@@ -178,7 +174,7 @@ class FieldDesigner:
             target = np.linalg.norm(B_world)
 
             def magnitude(s):
-                Bw = self.twin.field.world(p, (position + s * axis)[None], _frame_with_x(axis)[None])[0]
+                Bw = self.twin.field.world(p, (position + s * axis)[None], frames_with_x(axis))[0]
                 return np.linalg.norm(Bw - self.twin.field.background_T) - target
 
             now = magnitude(0.0) + target
@@ -258,7 +254,8 @@ class FieldDesigner:
         from the one nearest the previous magnet position, so a scan keeps to one side when it can); the second
         half closes in on the nearest miss so far (a reachable pocket is often a few degrees wide, and the
         misses around it are near). Placements the arm reaches free are yielded at once; the arm's colliding
-        attempts are kept for last, for the collision-avoiding descent."""
+        attempts are kept for last, for the collision-avoiding descent. The caller keeps survey["found"] up to
+        date, so the budget widens only while nothing has been found."""
         if q_prev is not None:
             yield np.asarray(q_prev, float)
         target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)

@@ -26,20 +26,10 @@ import mujoco
 import numpy as np
 
 from twin.field import MU0
+from twin.rotations import frames_with_x
 
 EXACT_ROUNDS = 6
 RESIDUAL_TOL_T = 1e-7  # a placement counts as exact below 0.1 uT
-
-
-def frames_with_x(axes: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N,3,3) whose x column is each axis and whose y column is horizontal (world z is the
-    reference; world y for vertical axes). Any roll would do: this one is just deterministic."""
-    x = np.asarray(axes, float).reshape(-1, 3)
-    x = x / np.linalg.norm(x, axis=1, keepdims=True)
-    ref = np.where(np.abs(x[:, 2:3]) > 0.999, [[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]])
-    y = np.cross(ref, x)
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
-    return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
 def dipole_placements(B, directions, moment_Am2: float) -> tuple[np.ndarray, np.ndarray]:

@@ -20,3 +20,14 @@ def angle_between(a, b) -> np.ndarray:
     a, b = np.asarray(a, float), np.asarray(b, float)
     cross = np.linalg.norm(np.cross(a, b), axis=-1)
     return np.arctan2(cross, np.sum(a * b, axis=-1))
+
+
+def frames_with_x(axes: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N,3,3) whose x column is each axis and whose y column is horizontal (world z is the
+    reference; world y for vertical axes). Any roll would do: this one is just deterministic."""
+    x = np.asarray(axes, float).reshape(-1, 3)
+    x = x / np.linalg.norm(x, axis=1, keepdims=True)
+    ref = np.where(np.abs(x[:, 2:3]) > 0.999, [[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]])
+    y = np.cross(ref, x)
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], axis=-1)

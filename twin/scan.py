@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from twin.errors import ConfigError
 from twin.ik import PoseIK
-from twin.rotations import angle_between
+from twin.rotations import angle_between, frames_with_x
 from twin.targets import ALPHA_RANGES, DistanceRange, PoseTarget, distance_for_field
 from twin.twin import Twin
 
@@ -203,7 +203,7 @@ def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | No
             progress(k + 1, len(order))
     # Designed: the field of the ideal pose (exact model), along +-n with the magnitude at r; one batch.
     ideal_pos = np.array([t.magnet_position for t in targets])
-    ideal_rot = np.array([Rotation.align_vectors([t.axis], [[1, 0, 0]])[0].as_matrix() for t in targets])
+    ideal_rot = frames_with_x([t.axis for t in targets])
     B_design = twin.field_at_sensor(ideal_pos, ideal_rot)[0]
     # Achieved: the field of the IK solutions, one batch, then the error model if asked.
     B_achieved = np.full((len(targets), 3), np.nan)
