@@ -6,7 +6,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from twin import Setup, Twin
-from twin.design import FieldDesigner
 from twin.field import dipole_field
 from twin.magnet import ToolSpec
 from twin.placements import ToolClearance, dipole_placements, field_placements
@@ -61,15 +60,14 @@ def test_exact_placements_make_the_field_in_the_twin():
 
 @pytest.fixture(scope="module")
 def confocal():
-    twin = Twin(Setup(scene="confocal"))
-    return twin, FieldDesigner(twin)
+    return Twin(Setup(scene="confocal"))
 
 
 def test_tool_clearance_matches_the_assembled_arm(confocal):
     """Tool-only clearance for the magnet pose of an arm configuration equals MuJoCo's tool-to-scene distance
     computed on the assembled model at that configuration, for any roll about the magnet axis."""
-    twin, fd = confocal
-    clearance = ToolClearance(twin.assembly, fd._scene_geoms, cap_m=0.05)
+    twin = confocal
+    clearance = ToolClearance(twin.assembly, cap_m=0.05)
     m, d = twin.model, mujoco.MjData(twin.model)
     rng = np.random.default_rng(2)
     lo, hi = twin.planning_range.T
@@ -79,7 +77,7 @@ def test_tool_clearance_matches_the_assembled_arm(confocal):
         mujoco.mj_kinematics(m, d)
         expected = 0.05
         for g in twin.assembly.tool_geoms:
-            for s in fd._scene_geoms:
+            for s in twin.assembly.scene_geoms:
                 expected = min(expected, mujoco.mj_geomDistance(m, d, g, s, 0.05, None))
         site = twin.assembly.magnet_site
         pos, axis = d.site_xpos[site], d.site_xmat[site].reshape(3, 3)[:, 0]
@@ -89,8 +87,8 @@ def test_tool_clearance_matches_the_assembled_arm(confocal):
 
 
 def test_a_placement_inside_the_objective_is_negative(confocal):
-    twin, fd = confocal
-    clearance = ToolClearance(twin.assembly, fd._scene_geoms)
+    twin = confocal
+    clearance = ToolClearance(twin.assembly)
     above = twin.sensor_pos + [0, 0, 0.04]  # the objective nose is 1 mm over the sample
     down = np.array([0, 0, -1.0])
     tilted = Rotation.from_euler("x", 30, degrees=True).apply(down)

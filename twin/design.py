@@ -82,7 +82,7 @@ class Design:
 
 
 class FieldDesigner:
-    def __init__(self, twin, ik: PoseIK | None = None, seed: int = 0):
+    def __init__(self, twin, ik: PoseIK | None = None):
         self.twin = twin
         self.ik = ik or PoseIK(twin)
         self.checker = self.ik.checker
@@ -90,13 +90,11 @@ class FieldDesigner:
         self.quick_ik = PoseIK(twin, checker=self.checker, random_seeds=0, max_iterations=30)
         self.limits = distance_limits(twin)
         self.sign = twin.setup.tool.sign
-        self.rng = np.random.default_rng(seed)
         model = twin.model
         self._site = twin.assembly.magnet_site
         self._qadr = twin.assembly.joint_qpos
-        robot = set(twin.assembly.robot_geoms.tolist())
-        robot_bodies = {int(model.geom_bodyid[g]) for g in robot}
-        self._scene_geoms = [g for g in range(model.ngeom) if g not in robot and model.geom_bodyid[g] not in robot_bodies]
+        robot = twin.assembly.robot_geoms.tolist()
+        self._scene_geoms = twin.assembly.scene_geoms.tolist()
         movable = [g for g in robot if model.body_dofnum[model.geom_bodyid[g]] > 0 or model.geom_bodyid[g] in
                    {model.body("tool/magnet_tool").id}]
         self._movable_geoms = [g for g in movable if model.geom_bodyid[g] != model.body("base_link").id]
@@ -110,7 +108,7 @@ class FieldDesigner:
                                                        collision_detection_distance=0.05)] if self._scene_geoms else \
             [joint_limit]
         self._data = mujoco.MjData(model)
-        self.tool_clearance = ToolClearance(twin.assembly, self._scene_geoms)
+        self.tool_clearance = ToolClearance(twin.assembly)
         # Directions from the sensor for the placement survey: not from below the stage's top (> 30 deg down).
         directions = fibonacci_sphere(SURVEY_DIRECTIONS)
         self._survey_directions = directions[directions[:, 2] >= -0.5]
@@ -143,13 +141,18 @@ class FieldDesigner:
         B = self.twin.state(q).B_sensor
         return Design(method, True, np.asarray(q), B_target, B, None, self.clearance(q), steps or [])
 
+    def _axis_target(self, B_sensor):
+        """The axis-aligned pose target for B (sensor frame): what every method starts from."""
+        return pose_for_field(B_sensor, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits,
+                              self.sign)
+
     def _to_world(self, B_sensor):
         return self.twin.sensor_rot @ B_sensor
 
     # --- methods -------------------------------------------------------------------------------------------
     def axis(self, B_sensor_T, q_prev=None) -> Design:
         B = self.validate_target(B_sensor_T)
-        target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)
+        target = self._axis_target(B)
         sol = self.ik.solve(target.magnet_position, target.axis, q_start=q_prev)
         return self._finish("axis", sol.q if sol.ok else None, B, None if sol.ok else f"axis pose: {sol.reason}")
 
@@ -194,7 +197,7 @@ class FieldDesigner:
                 sizes_m=(0.02, 0.04, 0.06, 0.08, 0.10, 0.12, 0.15)) -> Design:
         B = self.validate_target(B_sensor_T)
         Bw = self._to_world(B)
-        target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)
+        target = self._axis_target(B)
         start = target.magnet_position
         u = _perp(target.axis)
         v = np.cross(target.axis, u)
@@ -258,7 +261,7 @@ class FieldDesigner:
         date, so the budget widens only while nothing has been found."""
         if q_prev is not None:
             yield np.asarray(q_prev, float)
-        target = pose_for_field(B, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits, self.sign)
+        target = self._axis_target(B)
         yield self.quick_ik.solve(target.magnet_position, target.axis, q_start=q_prev).q
         placements, clearance = self.placement_survey(Bw)
         free = placements.subset(clearance >= self.twin.setup.margin_m + 0.001)

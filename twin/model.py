@@ -89,6 +89,7 @@ class Assembly:
     sensor_site: int
     robot_geoms: np.ndarray  # robot and tool geoms (the ones that carry the safety margin)
     tool_geoms: np.ndarray
+    scene_geoms: np.ndarray  # everything else: the table and the setup
 
 
 def build_model(setup: Setup | None = None) -> Assembly:
@@ -127,4 +128,5 @@ def build_model(setup: Setup | None = None) -> Assembly:
         sensor_site=model.site(SENSOR_SITE).id,
         robot_geoms=robot_geoms,
         tool_geoms=np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] == tool_body]),
+        scene_geoms=np.setdiff1d(np.arange(model.ngeom), robot_geoms),
     )

@@ -83,7 +83,7 @@ class ToolClearance:
     """Distance from the tool alone (magnet and holder, without the arm) to the scene, for magnet poses given
     directly: the arm-free test that prunes placements before IK."""
 
-    def __init__(self, assembly, scene_geoms, cap_m: float = 0.05):
+    def __init__(self, assembly, cap_m: float = 0.05):
         model = assembly.model
         self.model, self.cap_m = model, cap_m
         self.data = mujoco.MjData(model)
@@ -94,7 +94,7 @@ class ToolClearance:
         self.tool = np.asarray(assembly.tool_geoms)
         self.rel_pos = np.array([site_rot.T @ (self.data.geom_xpos[g] - site_pos) for g in self.tool])
         self.rel_rot = np.array([site_rot.T @ self.data.geom_xmat[g].reshape(3, 3) for g in self.tool])
-        self.scene = np.asarray(scene_geoms, int)
+        self.scene = assembly.scene_geoms
         self.scene_pos = self.data.geom_xpos[self.scene].copy()
         self.scene_rbound = model.geom_rbound[self.scene].copy()
         # One sphere around the whole tool, centred at the magnet site.
