@@ -77,8 +77,6 @@ def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, m
             designs[m] = designer.design(m, B, q_prev)
         auto = next((designs[m] for m in ORDER if m in designs and designs[m].within_tolerance),
                     max(designs.values(), key=lambda d: d.similarity))
-        auto = Design(f"{auto.method}", auto.ok, auto.q, auto.B_target, auto.B_achieved, auto.reason,
-                      auto.clearance_m, auto.steps)
         point = DesignPoint(ay, az, designs, auto)
         if point.covered(auto):
             q_prev = auto.q

@@ -53,9 +53,6 @@ class FieldTask(mink.Task):
             self._cache_key = key
         return self._value
 
-    def field(self, configuration) -> np.ndarray:
-        return self._evaluate(configuration)[0]
-
     def compute_error(self, configuration) -> np.ndarray:
         return (self._evaluate(configuration)[0] - self.target) / B_SCALE_T
 
