@@ -11,16 +11,29 @@ import threading
 import time
 import tty
 
+from pathlib import Path
+
 import numpy as np
 
-from bridge.hall import LSB_T, NOISE_T, SATURATION_T
+from twin.errors import ConfigError
+from twin.hall_model import HallModel
+
+
+def check_link_path(link: str | Path) -> None:
+    """``--link PATH`` may replace only a symbolic link (a previous emulator's): never a file or folder."""
+    path = Path(link)
+    if path.is_symlink():
+        return
+    if path.exists():
+        raise ConfigError(f"--link {path} exists and is not a symbolic link: not replacing it (choose another path)")
+    if not path.parent.is_dir():
+        raise ConfigError(f"--link {path}: folder {path.parent} does not exist")
 
 
 class HallEmulator:
-    def __init__(self, twin, joints_source, rate_hz: float = 200.0, noise_T: float = NOISE_T, lsb_T: float = LSB_T,
+    def __init__(self, twin, joints_source, rate_hz: float = 200.0, model: HallModel = HallModel(),
                  seed: int = 0, link: str | None = None):
-        self.twin, self.joints_source, self.rate_hz = twin, joints_source, rate_hz
-        self.noise_T, self.lsb_T = noise_T, lsb_T
+        self.twin, self.joints_source, self.rate_hz, self.model = twin, joints_source, rate_hz, model
         self.rng = np.random.default_rng(seed)
         self.link = link
         self._stop = threading.Event()
@@ -32,7 +45,8 @@ class HallEmulator:
         tty.setraw(self._slave)  # no echo, no CR/LF translation: bytes as the kit sends them
         self.device = os.ttyname(self._slave)
         if self.link:
-            if os.path.lexists(self.link):
+            check_link_path(self.link)
+            if os.path.islink(self.link):
                 os.unlink(self.link)
             os.symlink(self.device, self.link)
         self._t0 = time.monotonic()
@@ -51,8 +65,7 @@ class HallEmulator:
                 continue
             if last_q is None or np.any(q != last_q):
                 B, last_q = self.twin.state(q).B_sensor, q
-            sample = np.clip(B + self.rng.normal(0, self.noise_T, 3), -SATURATION_T, SATURATION_T)
-            sample = np.round(sample / self.lsb_T) * self.lsb_T
+            sample = self.model.samples(B, 1, self.rng)[0]
             t_ms = int((time.monotonic() - self._t0) * 1e3)
             try:
                 self._write(f"{t_ms},{sample[0] * 1e3:.4f},{sample[1] * 1e3:.4f},{sample[2] * 1e3:.4f},25.0\r\n")

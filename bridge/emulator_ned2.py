@@ -1,19 +1,26 @@
 """A virtual Ned2 on loopback: the pyniryo TCP protocol (port 40001 by default), backed by the sim robot.
 
-Protocol (niryo-protocols.md section 2): each message is a 2-byte little-endian length and UTF-8 JSON;
+Protocol (docs/bridge.md section 2): each message is a 2-byte little-endian length and UTF-8 JSON;
 requests ``{"command": NAME, "param_list": [...]}``; replies ``{"status": "OK", "command": NAME,
 "list_ret_param": [...], "payload_size": 0}`` or KO with ``command`` and ``message``. Booleans go out as the
-strings "True"/"False", as the real server sends them. One client at a time; moves block until done, taking
-the time the real arm takes (``time_scale`` 1).
+strings "True"/"False", as the real server sends them. Moves block until done, taking the time the real arm
+takes (``time_scale`` 1); a move stopped by a collision is a KO, as on the arm.
+
+It stands in for the arm in every test and rehearsal, so it survives any peer: each connection is served by its
+own thread (an idle or slow client blocks nobody; commands still run one at a time, as the arm does them), a
+message may arrive in pieces however far apart, and anything that is not a well-formed request (bad length,
+invalid UTF-8, JSON that is not an object, wrong parameters) gets a KO or, when the framing itself is broken,
+the connection closed, while the server goes on.
 
 Emulator-only commands (not Niryo's), for tests and for hand-guiding from the emulator side:
 ``EMULATOR_SET_JOINTS [q1..q6]`` (learning mode only), ``EMULATOR_RAISE_COLLISION``, ``EMULATOR_STALL [s]``
-(the next MOVE never finishes within s seconds). A second, read-only "state" port answers one JSON line of
-joints per connection (the Hall emulator's view of the arm).
+(the next MOVE never finishes within s seconds, 0 <= s <= 600). A second, read-only "state" port answers one
+JSON line of joints per connection (the Hall emulator's view of the arm).
 """
 from __future__ import annotations
 
 import json
+import math
 import socket
 import struct
 import threading
@@ -23,6 +30,9 @@ import numpy as np
 
 from bridge.sim_robot import SimRobot
 
+MAX_MESSAGE_BYTES = 65535  # the 2-byte length header's limit
+IDLE_TIMEOUT_S = 600.0  # a client silent this long is disconnected
+
 
 def send_message(sock: socket.socket, obj: dict) -> None:
     data = json.dumps(obj).encode()
@@ -30,6 +40,7 @@ def send_message(sock: socket.socket, obj: dict) -> None:
 
 
 def recv_message(sock: socket.socket) -> dict | None:
+    """One message from a blocking socket (a client's view); None when the peer closed."""
     head = _recv_exact(sock, 2)
     if head is None:
         return None
@@ -48,19 +59,72 @@ def _recv_exact(sock, n):
     return buf
 
 
+def decode_request(body: bytes) -> tuple[str, list] | str:
+    """(command, params) from a message body, or the reason it is not a request."""
+    try:
+        msg = json.loads(body.decode("utf-8"))
+    except UnicodeDecodeError:
+        return "the message is not UTF-8"
+    except ValueError as err:
+        return f"the message is not JSON ({err})"
+    if not isinstance(msg, dict):
+        return f"the message is a JSON {type(msg).__name__}, not an object"
+    name, params = msg.get("command"), msg.get("param_list", [])
+    if not isinstance(name, str) or not isinstance(params, list):
+        return "a request needs a string 'command' and a list 'param_list'"
+    return name, params
+
+
+class _Reader:
+    """Length-prefixed messages from a socket with a short poll timeout: bytes are kept across timeouts, so a
+    message may arrive in pieces however far apart."""
+
+    def __init__(self, conn: socket.socket):
+        self.conn, self.buf = conn, b""
+
+    def poll(self) -> bytes | None:
+        """A whole message body, or None if not complete yet; EOFError when the peer closed."""
+        try:
+            chunk = self.conn.recv(65536)
+        except socket.timeout:
+            chunk = None
+        if chunk == b"":
+            raise EOFError
+        if chunk:
+            self.buf += chunk
+        if len(self.buf) < 2:
+            return None
+        (n,) = struct.unpack("<H", self.buf[:2])
+        if len(self.buf) < 2 + n:
+            return None
+        body, self.buf = self.buf[2:2 + n], self.buf[2 + n:]
+        return body
+
+
 def _truthy(param) -> bool:
     return str(param).strip().upper() == "TRUE"
 
 
+def _joints(values, what: str = "joints") -> np.ndarray:
+    if not isinstance(values, (list, tuple)) or len(values) != 6:
+        raise ValueError(f"{what} must be 6 numbers")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+        raise ValueError(f"{what} must be 6 finite numbers, got {values!r:.120}")
+    return np.array(values, float)
+
+
 class Ned2Emulator:
     def __init__(self, setup=None, host: str = "127.0.0.1", port: int = 40001, state_port: int | None = None,
-                 time_scale: float = 1.0):
+                 time_scale: float = 1.0, idle_timeout_s: float = IDLE_TIMEOUT_S):
         self.sim = SimRobot(setup, time_scale=time_scale)
         self.host, self.port, self.state_port = host, port, state_port
+        self.idle_timeout_s = idle_timeout_s
         self.velocity_percent = 100
         self.moves: list[list[float]] = []  # every MOVE received, for the tests of the safety gate
         self.commands: list[str] = []
+        self.refused_messages = 0
         self._stall_s = 0.0
+        self._command_lock = threading.Lock()  # the arm does one thing at a time
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
@@ -69,20 +133,23 @@ class Ned2Emulator:
         self._server = socket.create_server((self.host, self.port), reuse_port=False)
         self.port = self._server.getsockname()[1]
         self._server.settimeout(0.2)
-        self._threads.append(threading.Thread(target=self._serve, daemon=True, name="ned2-emulator"))
+        self._spawn(self._serve, "ned2-emulator")
         if self.state_port is not None:
             self._state_server = socket.create_server((self.host, self.state_port))
             self.state_port = self._state_server.getsockname()[1]
             self._state_server.settimeout(0.2)
-            self._threads.append(threading.Thread(target=self._serve_state, daemon=True, name="ned2-state"))
-        for t in self._threads:
-            t.start()
+            self._spawn(self._serve_state, "ned2-state")
         return self
+
+    def _spawn(self, target, name: str, *args) -> None:
+        t = threading.Thread(target=target, args=args, daemon=True, name=name)
+        self._threads.append(t)
+        t.start()
 
     def stop(self) -> None:
         self._stop.set()
         self.sim.stop()
-        for t in self._threads:
+        for t in list(self._threads):
             t.join(timeout=2)
         self._server.close()
         if self.state_port is not None:
@@ -100,22 +167,34 @@ class Ned2Emulator:
                 conn, _ = self._server.accept()
             except (socket.timeout, OSError):
                 continue
-            with conn:  # one client at a time, like the real server
-                conn.settimeout(0.5)
-                while not self._stop.is_set():
-                    try:
-                        msg = recv_message(conn)
-                    except socket.timeout:
-                        continue
-                    except (ConnectionError, OSError, json.JSONDecodeError):
-                        break
-                    if msg is None:
-                        break
-                    reply = self._handle(msg)
-                    try:
-                        send_message(conn, reply)
-                    except OSError:
-                        break
+            self._threads = [t for t in self._threads if t.is_alive()]
+            self._spawn(self._serve_client, "ned2-client", conn)
+
+    def _serve_client(self, conn: socket.socket) -> None:
+        with conn:
+            conn.settimeout(0.2)
+            reader, last = _Reader(conn), time.monotonic()
+            while not self._stop.is_set() and time.monotonic() - last < self.idle_timeout_s:
+                try:
+                    body = reader.poll()
+                except (EOFError, OSError):
+                    return
+                if body is None:
+                    continue
+                last = time.monotonic()
+                try:
+                    send_message(conn, self._reply(body))
+                except OSError:
+                    return
+
+    def _reply(self, body: bytes) -> dict:
+        request = decode_request(body)
+        if isinstance(request, str):
+            self.refused_messages += 1
+            return {"command": "", "status": "KO", "message": f"Invalid request: {request}", "list_ret_param": [],
+                    "payload_size": 0}
+        with self._command_lock:
+            return self._handle(*request)
 
     def _serve_state(self) -> None:
         while not self._stop.is_set():
@@ -123,24 +202,27 @@ class Ned2Emulator:
                 conn, _ = self._state_server.accept()
             except (socket.timeout, OSError):
                 continue
-            with conn:
-                state = {"joints": self.sim.joints().tolist(), "learning_mode": self.sim.learning_mode()}
-                conn.sendall((json.dumps(state) + "\n").encode())
+            try:
+                with conn:
+                    conn.settimeout(1.0)
+                    state = {"joints": self.sim.joints().tolist(), "learning_mode": self.sim.learning_mode()}
+                    conn.sendall((json.dumps(state) + "\n").encode())
+            except OSError:
+                continue
 
     # --- commands ----------------------------------------------------------------------------------------
-    def _handle(self, msg: dict) -> dict:
-        name = msg.get("command", "")
-        params = msg.get("param_list", [])
+    def _handle(self, name: str, params: list) -> dict:
         self.commands.append(name)
+        handler = getattr(self, f"_cmd_{name.lower()}", None) if name.isidentifier() else None
+        if handler is None:
+            return {"command": "", "status": "KO", "message": f"Unknown command: {name!r:.60}", "list_ret_param": [],
+                    "payload_size": 0}
         try:
-            handler = getattr(self, f"_cmd_{name.lower()}", None)
-            if handler is None:
-                return {"command": "", "status": "KO", "message": f"Unknown command: {name}", "list_ret_param": [],
-                        "payload_size": 0}
             ret = handler(*params)
             return {"status": "OK", "command": name, "list_ret_param": ret, "payload_size": 0}
         except Exception as err:  # noqa: BLE001 - reported to the client as the real server does
-            return {"command": name, "status": "KO", "message": str(err), "list_ret_param": [], "payload_size": 0}
+            return {"command": name, "status": "KO", "message": str(err) or type(err).__name__, "list_ret_param": [],
+                    "payload_size": 0}
 
     def _cmd_handshake(self, *_):
         return [{}]
@@ -157,29 +239,30 @@ class Ned2Emulator:
         return [[1, "Learning mode set"]]
 
     def _cmd_set_arm_max_velocity(self, percent):
-        if not 0 < float(percent) <= 100:
-            raise ValueError(f"velocity percentage must be in (0, 100], got {percent}")
-        self.velocity_percent = float(percent)
+        value = float(percent)
+        if not 0 < value <= 100:
+            raise ValueError(f"velocity percentage must be in (0, 100], got {percent!r}")
+        self.velocity_percent = value
         return []
 
     def _cmd_get_joints(self):
         return self.sim.joints().tolist()
 
     def _cmd_move(self, position, linear="FALSE"):
-        if position.get("obj_type") != "JOINTS":
-            raise ValueError("this emulator moves in joints only")
-        return self._move([position[f"joint_{i}"] for i in range(6)])
+        if not isinstance(position, dict) or position.get("obj_type") != "JOINTS":
+            raise ValueError("this emulator moves in joints only (a JOINTS object)")
+        return self._move([position.get(f"joint_{i}") for i in range(6)])
 
     def _cmd_move_joints(self, *q):
         return self._move(list(q))
 
     def _move(self, q):
-        q = [float(v) for v in q]
-        self.moves.append(q)
+        q = _joints(q, "joint targets")
+        self.moves.append(q.tolist())
         if self._stall_s:
             stall, self._stall_s = self._stall_s, 0.0
             time.sleep(stall)
-        self.sim.move_joints(np.array(q), self.velocity_percent / 100)
+        self.sim.move_joints(q, self.velocity_percent / 100)
         return []
 
     def _cmd_get_collision_detected(self):
@@ -194,7 +277,7 @@ class Ned2Emulator:
                 ["Stepper"] * 3 + ["DXL"] * 3, [30.0] * 6, [12.0] * 6, [0] * 6]
 
     def _cmd_emulator_set_joints(self, *q):
-        self.sim.set_joints_by_hand(np.array([float(v) for v in q]))
+        self.sim.set_joints_by_hand(_joints(list(q)))
         return []
 
     def _cmd_emulator_raise_collision(self):
@@ -202,7 +285,10 @@ class Ned2Emulator:
         return []
 
     def _cmd_emulator_stall(self, seconds):
-        self._stall_s = float(seconds)
+        value = float(seconds)
+        if not 0 <= value <= 600:
+            raise ValueError(f"stall time must be between 0 and 600 s, got {seconds!r}")
+        self._stall_s = value
         return []
 
 
@@ -218,4 +304,5 @@ def emulator_command(host: str, port: int, command: str, *params):
 
 def read_state(host: str, port: int) -> dict:
     with socket.create_connection((host, port), timeout=2) as s:
+        s.settimeout(2)
         return json.loads(s.makefile().readline())

@@ -26,6 +26,7 @@ class RosbridgeEmulator:
     def __init__(self, sim, host: str = "127.0.0.1", port: int = 9090, rate_hz: float = 20.0):
         self.sim, self.host, self.port, self.rate_hz = sim, host, port, rate_hz
         self.velocity_percent = 100
+        self.refused_messages = 0
         self.moves: list[list[float]] = []
         self._loop = asyncio.new_event_loop()
         self._ready = threading.Event()
@@ -67,23 +68,36 @@ class RosbridgeEmulator:
         sender = asyncio.create_task(self._publisher(ws, subscribed))
         try:
             async for raw in ws:
-                msg = json.loads(raw)
-                op = msg.get("op")
-                if op == "subscribe":
-                    subscribed[msg["topic"]] = msg.get("type", "")
-                elif op == "unsubscribe":
-                    subscribed.pop(msg["topic"], None)
-                elif op == "call_service":
-                    values, ok = await asyncio.get_running_loop().run_in_executor(
-                        None, self._service, msg["service"], msg.get("args", {}))
-                    await ws.send(json.dumps({"op": "service_response", "id": msg.get("id"), "service": msg["service"],
-                                              "values": values, "result": ok}))
-                elif op == "publish" and msg["topic"].endswith("/goal"):
-                    asyncio.create_task(self._goal(ws, msg["topic"][: -len("/goal")], msg["msg"], subscribed))
+                try:
+                    await self._message(ws, raw, subscribed)
+                except (ValueError, TypeError, KeyError, AttributeError):
+                    self.refused_messages += 1  # a malformed message is dropped; the session goes on
         except Exception:  # noqa: BLE001 - a client that goes away ends its session only
             pass
         finally:
             sender.cancel()
+
+    async def _message(self, ws, raw, subscribed) -> None:
+        msg = json.loads(raw)
+        if not isinstance(msg, dict):
+            raise ValueError("not an object")
+        op = msg.get("op")
+        if op == "subscribe":
+            subscribed[str(msg["topic"])] = str(msg.get("type", ""))
+        elif op == "unsubscribe":
+            subscribed.pop(msg["topic"], None)
+        elif op == "call_service":
+            args = msg.get("args", {})
+            values, ok = await asyncio.get_running_loop().run_in_executor(
+                None, self._service, str(msg["service"]), args if isinstance(args, dict) else {})
+            await ws.send(json.dumps({"op": "service_response", "id": msg.get("id"), "service": msg["service"],
+                                      "values": values, "result": ok}))
+        elif op == "publish" and str(msg["topic"]).endswith("/goal"):
+            goal = msg["msg"]
+            if not (isinstance(goal, dict) and isinstance(goal.get("goal_id"), dict) and "id" in goal["goal_id"]
+                    and isinstance(goal.get("goal"), dict) and isinstance(goal["goal"].get("cmd"), dict)):
+                raise ValueError("a RobotMove goal needs goal_id.id and goal.cmd")
+            asyncio.create_task(self._goal(ws, msg["topic"][: -len("/goal")], goal, subscribed))
 
     async def _publisher(self, ws, subscribed) -> None:
         period = 1 / self.rate_hz
@@ -127,10 +141,12 @@ class RosbridgeEmulator:
             self.sim.calibrate()
             return {"status": 1, "message": "Calibration done"}, True
         if name == "/niryo_robot/learning_mode/activate":
-            self.sim.set_learning_mode(bool(args.get("value")))
+            self.sim.set_learning_mode(args.get("value") is True)
             return {"status": 1, "message": "ok"}, True
         if name == "/niryo_robot_arm_commander/set_max_velocity_scaling_factor":
-            value = int(args.get("value", 100))
+            value = args.get("value", 100)
+            if not isinstance(value, int) or isinstance(value, bool):
+                return {"status": -1, "message": f"velocity factor must be a whole number, got {value!r:.40}"}, True
             if not 0 < value <= 100:
                 return {"status": -1, "message": f"velocity factor must be in 1..100, got {value}"}, True
             self.velocity_percent = value
@@ -147,6 +163,8 @@ class RosbridgeEmulator:
         status, message = 1, "Command has been successfully processed"
         try:
             q = [float(v) for v in cmd["joints"]]
+            if len(q) != 6 or not all(np.isfinite(q)):
+                raise ValueError(f"joints must be 6 finite numbers, got {cmd['joints']!r:.80}")
             self.moves.append(q)
             await asyncio.get_running_loop().run_in_executor(
                 None, self.sim.move_joints, np.array(q), self.velocity_percent / 100)

@@ -15,10 +15,7 @@ import numpy as np
 
 from bridge.robot import ConnectionLost
 from twin.errors import MagtwinError
-
-LSB_T = 0.13e-3  # full range, 7.7 LSB/mT (physics.md section 6)
-SATURATION_T = 160e-3
-NOISE_T = 0.1e-3
+from twin.hall_model import SATURATION_T, HallModel
 
 
 class HallError(MagtwinError):
@@ -43,23 +40,19 @@ class HallSensor(ABC):
 
 
 class SimHall(HallSensor):
-    """The twin's field at the sensor for the robot's current joints, plus noise, LSB quantisation and
-    saturation at +-160 mT (the TLE493D's linear range)."""
+    """The twin's field at the sensor for the robot's current joints, read through the Hall model (noise, LSB
+    quantisation, saturation at +-160 mT, the TLE493D's linear range)."""
 
-    def __init__(self, twin, robot, noise_T: float = NOISE_T, lsb_T: float = LSB_T, seed: int = 0):
-        self.twin, self.robot = twin, robot
-        self.noise_T, self.lsb_T = noise_T, lsb_T
+    def __init__(self, twin, robot, model: HallModel = HallModel(), seed: int = 0):
+        self.twin, self.robot, self.model = twin, robot, model
         self.rng = np.random.default_rng(seed)
 
     def true_field(self) -> np.ndarray:
         return self.twin.state(self.robot.joints()).B_sensor
 
     def read(self, n: int = 8) -> HallReading:
-        B = self.true_field()
-        samples = np.clip(B + self.rng.normal(0, self.noise_T, (n, 3)), -SATURATION_T, SATURATION_T)
-        if self.lsb_T > 0:
-            samples = np.round(samples / self.lsb_T) * self.lsb_T
-        return HallReading(samples.mean(0), samples.std(0), n, bool(np.any(np.abs(samples) >= SATURATION_T)))
+        samples = self.model.samples(self.true_field(), n, self.rng)
+        return HallReading(samples.mean(0), samples.std(0), n, self.model.saturated(samples))
 
 
 # --- serial -------------------------------------------------------------------------------------------------
@@ -151,8 +144,10 @@ class SerialHall(HallSensor):
             if not raw:
                 continue
             sample = self.parser.feed(raw.decode("utf-8", "replace"))
-            if sample is not None:
+            if sample is not None and np.all(np.isfinite(sample)) and np.all(np.abs(sample) < 1e4):
                 samples.append(sample)
+            elif sample is not None:
+                self.parser.garbage += 1  # "1e999 ; 0 ; 0" parses but is no field
         s = np.array(samples) * 1e-3
         return HallReading(s.mean(0), s.std(0), n, bool(np.any(np.abs(s) >= SATURATION_T)), self.parser.garbage)
 

@@ -3,6 +3,7 @@ upstream since June 2025, needs roslibpy < 2 (the optional ``niryo`` extra pins 
 
 Joints from ``/joint_states``; moves as RobotMove action goals; learning mode, speed and stop by services.
 roslibpy runs a twisted reactor in a thread of this process: one connection per process is the safe use.
+Every call, the connection included, runs under a watchdog, and every reply is checked.
 """
 from __future__ import annotations
 
@@ -10,23 +11,28 @@ import warnings
 
 import numpy as np
 
-from bridge.robot import ConnectionLost, RobotError, RobotLink
+from bridge.robot import ConnectionLost, RobotError, RobotLink, checked_joints
+from bridge.watchdog import Overrun, Watchdog
+
+CONNECT_TIMEOUT_S = 12.0
+CALL_TIMEOUT_S = 15.0
 
 
 class PyNiryo2Link(RobotLink):
     name = "pyniryo2"
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 9090):
-        self.host, self.port = host, port
+    def __init__(self, host: str = "127.0.0.1", port: int = 9090, call_timeout_s: float = CALL_TIMEOUT_S):
+        self.host, self.port, self.call_timeout_s = host, port, call_timeout_s
         self._robot = None
         self._velocity = None
+        self._watchdog = Watchdog("pyniryo2")
 
     def connect(self) -> None:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # its deprecation notice
-            from pyniryo2 import NiryoRobot
         try:
-            self._robot = NiryoRobot(self.host, self.port)
+            self._robot = self._watchdog.call(_client_class(), self.host, self.port, timeout_s=CONNECT_TIMEOUT_S)
+        except Overrun:
+            raise ConnectionLost(f"rosbridge at {self.host}:{self.port} did not complete the connection within "
+                                 f"{CONNECT_TIMEOUT_S:g} s: is it a Ned2 (or its emulator)?") from None
         except Exception as err:  # noqa: BLE001 - roslibpy raises bare exceptions on connection failures
             raise ConnectionLost(f"cannot reach rosbridge at {self.host}:{self.port}: {err}") from None
 
@@ -39,7 +45,9 @@ class PyNiryo2Link(RobotLink):
         from pyniryo2.exceptions import RobotCommandException
 
         try:
-            return fn(*args)
+            return self._watchdog.call(fn, *args, timeout_s=self.call_timeout_s)
+        except Overrun:
+            raise RobotError(f"the robot did not answer within {self.call_timeout_s:g} s") from None
         except RobotCommandException as err:
             raise RobotError(str(err)) from None
         except Exception as err:  # noqa: BLE001 - roslibpy timeouts and dropped sockets
@@ -52,7 +60,7 @@ class PyNiryo2Link(RobotLink):
         q = self._call(self._arm().get_joints)
         if q is None:
             raise ConnectionLost("no /joint_states message from the robot")
-        return np.array(q, float)
+        return checked_joints(q, f"the robot at {self.host}:{self.port}")
 
     def move_joints(self, q, speed: float = 1.0) -> None:
         percent = int(np.clip(round(speed * 100), 1, 100))
@@ -92,3 +100,24 @@ class PyNiryo2Link(RobotLink):
             except Exception:  # noqa: BLE001
                 pass
             self._robot = None
+        self._watchdog.close()
+
+
+def _client_class():
+    """pyniryo2's NiryoRobot, quiet: its deprecation notice, autobahn's connection warnings (the bridge reports
+    failures itself, in one line) and the AttributeError its __del__ raises when __init__ failed are silenced."""
+    import txaio
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from pyniryo2 import NiryoRobot
+    txaio.set_global_log_level("critical")
+
+    class QuietNiryoRobot(NiryoRobot):
+        def __del__(self):
+            try:
+                super().__del__()
+            except Exception:  # noqa: BLE001 - a half-built client has nothing to release
+                pass
+
+    return QuietNiryoRobot

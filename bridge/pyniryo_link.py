@@ -1,28 +1,33 @@
 """The ``pyniryo`` backend: Niryo's maintained TCP client (pyniryo 1.2.x, GPLv3, the optional ``niryo`` extra).
 
-Traps handled (niryo-protocols.md): booleans arrive as the strings "True"/"False"; joints travel as
+Traps handled (docs/bridge.md section 2): booleans arrive as the strings "True"/"False"; joints travel as
 joint_0..joint_5 (JointsPosition does that); the port is a fixed constant (overridden on the instance before
 connecting); the velocity percentage is clamped to 1..100; the socket has no timeout once connected, so every
-call runs under a watchdog, and a move that does not finish in time ends the link with RobotError.
-pyniryo has no stop command: the bridge keeps each move short (one via-point) and stops by not sending more.
+call, the connection handshake included, runs under a watchdog (at most ``CONNECT_TIMEOUT_S`` to connect, a
+move's expected time plus a margin for a move), and a call that overruns ends the link with RobotError. Every
+reply is checked (joints must be six finite angles). pyniryo has no stop command: the bridge keeps each move
+short (one via-point) and stops by not sending more.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
-
 import numpy as np
 
-from bridge.robot import ConnectionLost, RobotError, RobotLink, parse_bool
-from twin.planning import VELOCITY_LIMITS
+from bridge.robot import ConnectionLost, RobotError, RobotLink, checked_joints, parse_bool
+from bridge.watchdog import Overrun, Watchdog
+from twin.ned2 import VELOCITY_LIMITS
+
+CONNECT_TIMEOUT_S = 10.0
 
 
 class PyNiryoLink(RobotLink):
     name = "pyniryo"
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 40001, call_timeout_s: float = 10.0):
-        self.host, self.port, self.call_timeout_s = host, port, call_timeout_s
+    def __init__(self, host: str = "127.0.0.1", port: int = 40001, call_timeout_s: float = 10.0,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S):
+        self.host, self.port = host, port
+        self.call_timeout_s, self.connect_timeout_s = call_timeout_s, connect_timeout_s
         self._robot = None
-        self._pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="pyniryo")
+        self._watchdog = Watchdog("pyniryo")
         self._velocity = None
         self._q_last = None
 
@@ -32,27 +37,26 @@ class PyNiryoLink(RobotLink):
 
         if self._robot is None:
             raise ConnectionLost("not connected to the robot")
-        future = self._pool.submit(fn, *args)
+        timeout_s = timeout_s or self.call_timeout_s
         try:
-            return future.result(timeout=timeout_s or self.call_timeout_s)
-        except cf.TimeoutError:
+            return self._watchdog.call(fn, *args, timeout_s=timeout_s)
+        except Overrun:
             self._abandon()
-            raise RobotError(f"the robot did not answer within {timeout_s or self.call_timeout_s:.1f} s") from None
+            raise RobotError(f"the robot did not answer within {timeout_s:.1f} s") from None
         except (HostNotReachableException, ClientNotConnectedException, ConnectionError, OSError) as err:
             self._abandon()
             raise ConnectionLost(f"lost the robot at {self.host}:{self.port}: {err}") from None
         except NiryoRobotException as err:
             raise RobotError(str(err)) from None
+        except (KeyError, TypeError, ValueError) as err:  # a reply pyniryo cannot unpack
+            self._abandon()
+            raise RobotError(f"the robot at {self.host}:{self.port} sent a malformed reply ({err!r:.80})") from None
 
     def _abandon(self) -> None:
         """Drop a connection whose call hangs or failed: a new connect() is needed."""
         robot, self._robot = self._robot, None
-        try:
-            robot.close_connection()
-        except Exception:  # noqa: BLE001
-            pass
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        self._pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="pyniryo")
+        _close_quietly(robot)
+        self._watchdog.reset()
 
     def connect(self) -> None:
         from pyniryo import NiryoRobot
@@ -61,16 +65,24 @@ class PyNiryoLink(RobotLink):
         robot = NiryoRobot(verbose=False)
         robot._NiryoRobot__port = self.port  # TCP_PORT is a fixed constant in pyniryo
         try:
-            robot.connect(self.host)
-        except ClientNotConnectedException as err:
+            self._watchdog.call(robot.connect, self.host, timeout_s=self.connect_timeout_s)
+        except Overrun:
+            _close_quietly(robot)
+            raise ConnectionLost(f"{self.host}:{self.port} accepted the connection but did not answer the handshake "
+                                 f"within {self.connect_timeout_s:g} s: is it a Ned2 (or its emulator)?") from None
+        except (ClientNotConnectedException, OSError) as err:
             raise ConnectionLost(f"cannot connect to the robot at {self.host}:{self.port}: {err}") from None
+        except Exception as err:  # noqa: BLE001 - a peer that answers the handshake with garbage
+            _close_quietly(robot)
+            raise ConnectionLost(f"{self.host}:{self.port} answered the handshake with something pyniryo cannot "
+                                 f"read ({type(err).__name__}): is it a Ned2?") from None
         self._robot = robot
 
     def calibrate(self) -> None:
         self._call(self._robot.calibrate_auto, timeout_s=120)
 
     def joints(self) -> np.ndarray:
-        return np.array(list(self._call(self._robot.get_joints)), float)
+        return checked_joints(self._call(self._robot.get_joints), f"the robot at {self.host}:{self.port}")
 
     def move_joints(self, q, speed: float = 1.0) -> None:
         from pyniryo import JointsPosition
@@ -102,9 +114,21 @@ class PyNiryoLink(RobotLink):
         self._call(self._robot.clear_collision_detected)
 
     def close(self) -> None:
-        if self._robot is not None:
-            try:
-                self._robot.close_connection()
-            finally:
-                self._robot = None
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        robot, self._robot = self._robot, None
+        _close_quietly(robot)
+        self._watchdog.close()
+
+
+def _close_quietly(robot) -> None:
+    if robot is None:
+        return
+    try:
+        robot.close_connection()
+    except Exception:  # noqa: BLE001 - closing a broken link must not raise
+        pass
+    sock = getattr(robot, "_NiryoRobot__client_socket", None)
+    if sock is not None:  # a handshake that never finished leaves the socket open: unblock its reader
+        try:
+            sock.close()
+        except OSError:
+            pass

@@ -1,6 +1,7 @@
 """The robot interface every backend implements (sim, pyniryo, pyniryo2), and its errors. Joints in rad."""
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -51,12 +52,29 @@ class RobotLink(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
+    def settle(self, seconds: float) -> None:
+        """Wait for the arm to come to rest after a move (the bridge reads the Hall sensor after it)."""
+        time.sleep(seconds)
+
     def __enter__(self):
         self.connect()
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def checked_joints(values, source: str = "the robot") -> np.ndarray:
+    """Six finite joint angles (rad) from an arm's reply, or RobotError: an arm that reports NaN, a wrong count
+    or text is not trusted with the next command."""
+    try:
+        q = np.array(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise RobotError(f"{source} reported joints that are not numbers: {values!r:.120}") from None
+    if q.shape != (6,) or not np.all(np.isfinite(q)) or np.any(np.abs(q) > 2 * np.pi):
+        raise RobotError(f"{source} reported invalid joints {np.round(q, 4).tolist()!r:.160} (six finite angles "
+                         f"in rad expected)")
+    return q
 
 
 def parse_bool(value) -> bool:

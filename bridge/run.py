@@ -1,16 +1,18 @@
 """Mirrored run: a plan executed waypoint by waypoint on a robot, with the Hall sensor read at each stop.
 
-Every motion passes the safety gate first. After each waypoint: wait to settle, read the joints (tracking
-error), the collision flag, the Hall sensor (averaged), and append q_cmd, q_meas, B_pred, B_meas and times to
-the run log (fsynced). The measured joints are mirrored into the twin (``on_state`` callback, e.g. a viewer).
+Before the first command the plan is validated whole: made for this setup, and every segment through the safety
+gate (limits, step size, dense collision check, finite values, predicted fields). Then each motion passes the
+gate again from the arm's measured joints. After each waypoint: wait to settle, read the joints (tracking
+error), the collision flag and the Hall sensor (averaged); the waypoint counts as done (a ``waypoint`` record,
+fsynced) only when every check passed; a failed check is logged as ``waypoint_failed`` and stops the run.
 Stops safely (stop command, arm left where it is, log closed with the reason) on: tracking error over
 tolerance, the collision flag, |B_meas - B_pred| over tolerance (a misplaced sample or magnet), sensor
-saturation, a lost connection, a refused motion, Ctrl-C. A run starts by moving (planned, gated) to the
-plan's first waypoint; ``resume`` continues after the last completed waypoint, moving there first.
+saturation, a lost connection, a refused motion, Ctrl-C, or any error of the tool itself. A run starts by moving
+(planned, gated) to the plan's first waypoint; ``resume`` continues after the last completed waypoint of a log
+made for the same plan (its content digest), moving there first.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,14 +20,16 @@ import numpy as np
 
 from bridge.hall import HallError
 from bridge.robot import ConnectionLost, RobotError
-from bridge.runlog import RunLog, completed_waypoints, read_records
+from bridge.runlog import LOG_NAME, RunLog, RunLogError, check_new_log, check_resumable, completed_waypoints
 from bridge.safety import SafetyGate, UnsafeMotion
 from twin.errors import MagtwinError
+from twin.ned2 import PLAN_STEP_RAD
 from twin.planning import densify, plan_path
-from twin.sequence import PLAN_STEP_RAD
-from twin.plans import check_setup, setup_fingerprint
+from twin.plans import Plan, check_setup, setup_fingerprint
 
-LOG_NAME = "run.jsonl"
+__all__ = ["LOG_NAME", "RunResult", "RunStopped", "Tolerances", "execute_plan"]
+
+STOPPING = (MagtwinError, RobotError, ConnectionLost, HallError, KeyboardInterrupt)
 
 
 class RunStopped(MagtwinError):
@@ -49,75 +53,93 @@ class RunResult:
     stopped: str | None = None
 
 
-def execute_plan(plan: dict, twin, robot, hall, run_dir: Path | str, *, resume: bool = False, speed: float = 0.3,
-                 tolerances: Tolerances = Tolerances(), gate: SafetyGate | None = None, on_state=None,
-                 sleep=time.sleep) -> RunResult:
-    run_dir = Path(run_dir)
+def prepare_run(plan: Plan, twin, run_dir: Path, resume: bool, speed: float, gate: SafetyGate) -> tuple[str, set]:
+    """Everything checked before the first command: the plan's setup, the whole plan through the gate, and the
+    log (new, or made for this very plan). Returns the plan's digest and the waypoints already done."""
     check_setup(plan, setup_fingerprint(twin))
-    gate = gate or SafetyGate(twin)
+    gate.check_plan(plan, speed)
+    digest = plan.content_sha256
     log_path = run_dir / LOG_NAME
-    done = set(completed_waypoints(read_records(log_path))) if resume else set()
-    if not resume and log_path.exists() and read_records(log_path):
-        raise RunStopped(f"{log_path} already holds a run: use --resume to continue it, or another folder")
-    waypoints = plan["waypoints"]
-    segments = {s["to"]: s for s in plan["segments"]}
-    log = RunLog(log_path)
+    if not resume:
+        check_new_log(log_path)
+        return digest, set()
+    done = set(completed_waypoints(check_resumable(log_path, digest)))
+    if done != set(range(1, len(done) + 1)):
+        raise RunLogError(f"{log_path}: completed waypoints {sorted(done)} are not a prefix of the plan")
+    return digest, done
+
+
+def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: bool = False, speed: float = 0.3,
+                 tolerances: Tolerances = Tolerances(), gate: SafetyGate | None = None, on_state=None) -> RunResult:
+    """Run ``plan``; refuses (raising, nothing sent, no log written) a plan that fails validation, and stops
+    safely (returning the reason in ``RunResult.stopped``) on any fault once running."""
+    run_dir = Path(run_dir)
+    gate = gate or SafetyGate(twin)
+    digest, done = prepare_run(plan, twin, run_dir, resume, speed, gate)
+    log = RunLog(run_dir / LOG_NAME)
     stopped = None
     try:
-        log.append({"type": "resume" if resume else "start", "setup": plan["setup"], "n_waypoints": len(waypoints),
-                    "robot": robot.name, "completed": sorted(done)})
-        # start from the plan's start (or the last completed waypoint): a planned, gated move there first
-        _return_to(twin, robot, gate, np.array(waypoints[max(done) if done else 0]["q_rad"]), speed, log)
-        for w in waypoints[1:]:
-            i = w["index"]
-            if i in done:
-                continue
-            seg = segments[i]
-            if seg["from"] not in done and seg["from"] != 0 and resume:
-                raise RunStopped(f"waypoint {seg['from']} was not completed before {i}")
-            path = np.array(seg["q_rad"], float)
-            if path.ndim != 2 or path.shape[1:] != (6,) or not np.allclose(path[-1], w["q_rad"], atol=1e-6):
-                raise UnsafeMotion(f"plan segment to waypoint {i} does not end at the waypoint: the plan is corrupt")
-            via = path[1:]
-            gate.check(robot.joints(), via, speed)  # raises before anything is sent
-            for q in via:
-                robot.move_joints(q, speed)
-                if robot.collision_detected():
-                    raise RunStopped(f"the robot's collision flag rose on the way to waypoint {i} ({w['label']})")
-            sleep(tolerances.settle_s)
-            q_meas = robot.joints()
-            if on_state:
-                on_state(q_meas)
-            err = float(np.max(np.abs(q_meas - np.array(w["q_rad"]))))
-            reading = hall.read(tolerances.hall_samples)
-            B_pred = np.array(w["B_pred_mT"])
-            B_meas = reading.B_T * 1e3
-            log.append({"type": "waypoint", "index": i, "label": w["label"], "q_cmd": w["q_rad"],
-                        "q_meas": q_meas.round(6).tolist(), "tracking_error_rad": err,
-                        "B_pred_mT": B_pred.tolist(), "B_meas_mT": B_meas.round(5).tolist(),
-                        "B_std_mT": (reading.std_T * 1e3).round(5).tolist(), "hall_samples": reading.n,
-                        "saturated": reading.saturated, "target": w.get("target")})
-            if err > tolerances.tracking_rad:
-                raise RunStopped(f"tracking error {np.degrees(err):.2f} deg at waypoint {i} (tolerance "
-                                 f"{np.degrees(tolerances.tracking_rad):.2f} deg)")
-            if reading.saturated:
-                raise RunStopped(f"Hall sensor saturated at waypoint {i}: the magnet is too close")
-            miss = float(np.linalg.norm(B_meas - B_pred))
-            if miss > tolerances.field_mT + tolerances.field_fraction * np.linalg.norm(B_pred):
-                raise RunStopped(f"measured field {np.round(B_meas, 3).tolist()} mT is {miss:.2f} mT off the "
-                                 f"prediction at waypoint {i}: is the sample or the magnet where the twin thinks?")
-            done.add(i)
+        log.append({"type": "resume" if resume else "start", "plan_sha256": digest, "setup": plan.setup,
+                    "n_waypoints": len(plan.waypoints), "robot": robot.name, "completed": sorted(done)})
+        start = plan.waypoints[max(done) if done else 0]
+        _return_to(twin, robot, gate, start.q, speed, log)
+        for w in plan.waypoints[len(done) + 1:]:
+            _run_waypoint(plan, w, robot, hall, gate, speed, tolerances, log, on_state)
+            done.add(w.index)
         log.append({"type": "done", "completed": len(done)})
-    except (RunStopped, UnsafeMotion, RobotError, ConnectionLost, HallError, KeyboardInterrupt) as err:
-        stopped = "interrupted (Ctrl-C)" if isinstance(err, KeyboardInterrupt) else str(err)
-        try:
-            robot.stop()
-        except Exception:  # noqa: BLE001 - the link may be the thing that failed
-            pass
+    except BaseException as err:  # the arm is stopped whatever went wrong, the tool's own bugs included
+        stopped = "interrupted (Ctrl-C)" if isinstance(err, KeyboardInterrupt) else str(err) or type(err).__name__
+        _stop(robot)
         log.append({"type": "stop", "reason": stopped, "kind": type(err).__name__, "completed": len(done)})
+        if not isinstance(err, STOPPING):
+            raise
     finally:
         log.close()
-    return RunResult(len(done), len(waypoints) - 1, log_path, stopped)
+    return RunResult(len(done), plan.n_targets, log.path, stopped)
+
+
+def _stop(robot) -> None:
+    try:
+        robot.stop()
+    except Exception:  # noqa: BLE001 - the link may be the thing that failed
+        pass
+
+
+def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_state) -> None:
+    via = gate.check(robot.joints(), plan.segment_to(w.index).via, speed, where=f"to waypoint {w.index}")
+    for q in via:
+        robot.move_joints(q, speed)
+        if robot.collision_detected():
+            raise RunStopped(f"the robot's collision flag rose on the way to waypoint {w.index} ({w.label})")
+    robot.settle(tol.settle_s)
+    q_meas = robot.joints()
+    if on_state:
+        on_state(q_meas)
+    err = float(np.max(np.abs(q_meas - w.q)))
+    reading = hall.read(tol.hall_samples)
+    B_meas_mT, B_pred_mT = reading.B_T * 1e3, w.B_pred_T * 1e3
+    record = {"index": w.index, "label": w.label, "q_cmd": w.q.tolist(), "q_meas": q_meas.round(6).tolist(),
+              "tracking_error_rad": err, "B_pred_mT": B_pred_mT.round(6).tolist(),
+              "B_meas_mT": B_meas_mT.round(5).tolist(), "B_std_mT": (reading.std_T * 1e3).round(5).tolist(),
+              "hall_samples": reading.n, "saturated": reading.saturated, "target": w.target}
+    failure = _failed_check(w, err, reading, B_meas_mT, B_pred_mT, tol)
+    if failure:
+        log.append({"type": "waypoint_failed", "reason": failure, **record})
+        raise RunStopped(failure)
+    log.append({"type": "waypoint", **record})
+
+
+def _failed_check(w, err, reading, B_meas_mT, B_pred_mT, tol: Tolerances) -> str | None:
+    if err > tol.tracking_rad:
+        return (f"tracking error {np.degrees(err):.2f} deg at waypoint {w.index} (tolerance "
+                f"{np.degrees(tol.tracking_rad):.2f} deg)")
+    if reading.saturated:
+        return f"Hall sensor saturated at waypoint {w.index}: the magnet is too close"
+    miss = float(np.linalg.norm(B_meas_mT - B_pred_mT))
+    if not miss <= tol.field_mT + tol.field_fraction * np.linalg.norm(B_pred_mT):  # NaN fails too
+        return (f"measured field {np.round(B_meas_mT, 3).tolist()} mT is {miss:.2f} mT off the prediction at "
+                f"waypoint {w.index}: is the sample or the magnet where the twin thinks?")
+    return None
 
 
 def _return_to(twin, robot, gate, q_target, speed, log) -> None:
@@ -128,7 +150,7 @@ def _return_to(twin, robot, gate, q_target, speed, log) -> None:
     result = plan_path(gate.checker, twin.planning_range, q_now, q_target)
     if not result.ok:
         raise RunStopped(f"cannot plan a path to the run's starting waypoint: {result.reason}")
-    via = gate.check(q_now, densify(result.path, PLAN_STEP_RAD)[1:], speed)
+    via = gate.check(q_now, densify(result.path, PLAN_STEP_RAD)[1:], speed, where="move to the start")
     for q in via:
         robot.move_joints(q, speed)
     log.append({"type": "returned", "to": q_target.tolist()})

@@ -1,14 +1,31 @@
 """Run logs: JSON Lines, append-only, one record per line, flushed and fsynced per record.
 
 A crash (even kill -9) can leave at most one incomplete last line, which readers ignore; every complete line
-is a complete record. Records: ``{"type": "start" | "waypoint" | "stop" | "resume" | "done", ...}``.
+is a complete record. Records, each with ``type`` and ``t_unix``:
+
+* ``start`` / ``resume``: the plan's ``plan_sha256`` (its content digest), the setup, the robot;
+* ``waypoint``: a waypoint reached **and** passed every check (tracking, collision flag, saturation, field);
+  only these count as done for ``--resume``;
+* ``waypoint_failed``: reached but a check failed (the measurement is kept for diagnosis; not done);
+* ``returned`` (a gated move to where the run restarts), ``stop`` (why it stopped), ``done``.
+
+A log is resumable only with the plan it was made for: ``check_resumable`` compares the digests.
 """
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from pathlib import Path
+
+from twin.errors import MagtwinError
+
+LOG_NAME = "run.jsonl"
+
+
+class RunLogError(MagtwinError):
+    """A run log cannot be used as asked (another plan's, not a run log, ...)."""
 
 
 class RunLog:
@@ -30,7 +47,7 @@ class RunLog:
 
     def append(self, record: dict) -> None:
         record = {"t_unix": time.time(), **record}
-        self._fh.write(json.dumps(record, separators=(",", ":")) + "\n")
+        self._fh.write(json.dumps(_finite(record), separators=(",", ":"), allow_nan=False) + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
 
@@ -45,21 +62,104 @@ class RunLog:
         self.close()
 
 
+def _finite(value):
+    """The record with non-finite numbers as null: a log line is always valid JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
 def read_records(path: Path | str) -> list[dict]:
-    """Every complete record; a torn last line is skipped."""
+    """Every complete record; a torn last line (a crash mid-write) ends the list."""
     path = Path(path)
-    if not path.exists():
+    if not path.is_file():
         return []
     out = []
-    for line in path.read_text(encoding="utf-8", errors="replace").splitlines(keepends=True):
-        if not line.endswith("\n"):
-            break
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
+    with path.open("rb") as fh:
+        for raw in fh:
+            if not raw.endswith(b"\n"):
+                break
+            try:
+                record = json.loads(raw.decode("utf-8"))
+            except (UnicodeDecodeError, ValueError):
+                break
+            if not isinstance(record, dict):
+                break
+            out.append(record)
     return out
 
 
 def completed_waypoints(records: list[dict]) -> list[int]:
-    return [r["index"] for r in records if r.get("type") == "waypoint"]
+    """Waypoints that passed every check (``waypoint`` records)."""
+    return [r["index"] for r in records if r.get("type") == "waypoint" and isinstance(r.get("index"), int)]
+
+
+def check_new_log(path: Path) -> None:
+    """A fresh run may only start where no log is."""
+    if path.exists() and path.stat().st_size > 0:
+        raise RunLogError(f"{path} already holds a run: use --resume to continue it, or another folder")
+
+
+def check_resumable(path: Path, plan_sha256: str) -> list[dict]:
+    """The records of a log that this plan may resume, or RunLogError saying why not."""
+    records = read_records(path)
+    if not path.exists() or not records:
+        raise RunLogError(f"nothing to resume: {path} holds no run log (run without --resume first)")
+    first = records[0]
+    if first.get("type") != "start" or "plan_sha256" not in first:
+        raise RunLogError(f"{path} is not a run log this magtwin can resume (no start record with a plan digest)")
+    if first["plan_sha256"] != plan_sha256:
+        raise RunLogError(f"{path} was made for another plan (digest {str(first['plan_sha256'])[:12]}, this plan "
+                          f"{plan_sha256[:12]}): resume it with the plan it was made for, or start a new run folder")
+    return records
+
+
+HALL_CSV_HEADER = [*(f"q{i}" for i in range(1, 7)), "bx_mT", "by_mT", "bz_mT"]
+
+
+def waypoint_records(run_dir: Path | str) -> list[dict]:
+    """The completed waypoints of the run log in ``run_dir``."""
+    path = Path(run_dir) / LOG_NAME
+    if not Path(run_dir).is_dir():
+        raise RunLogError(f"{run_dir} is not a run folder (magtwin run --out RUN_DIR)")
+    if not path.is_file():
+        raise RunLogError(f"{path} does not exist: {run_dir} holds no run log")
+    records = read_records(path)
+    if not records or records[0].get("type") != "start":
+        raise RunLogError(f"{path} is not a magtwin run log")
+    return [r for r in records if r.get("type") == "waypoint" and _well_formed(r)]
+
+
+def _well_formed(r: dict) -> bool:
+    try:
+        return (len(r["q_meas"]) == 6 and len(r["B_meas_mT"]) == 3 and len(r["B_pred_mT"]) == 3
+                and all(isinstance(v, (int, float)) for v in (*r["q_meas"], *r["B_meas_mT"], *r["B_pred_mT"])))
+    except (KeyError, TypeError):
+        return False
+
+
+def is_hall_csv(path: Path | str) -> bool:
+    """Whether ``path`` is a Hall data CSV of ours (its header), the only kind of file a new one may replace."""
+    with open(path, encoding="utf-8") as fh:
+        return fh.readline().strip() == ",".join(HALL_CSV_HEADER)
+
+
+def run_summary(recs: list[dict]) -> dict:
+    """Measured vs predicted field over waypoint records (mT, deg)."""
+    import numpy as np
+
+    from twin.rotations import angle_between
+
+    if not recs:
+        return {"n_waypoints": 0}
+    meas = np.array([r["B_meas_mT"] for r in recs], float)
+    pred = np.array([r["B_pred_mT"] for r in recs], float)
+    diff = np.linalg.norm(meas - pred, axis=1)
+    ang = np.degrees(angle_between(meas, pred))
+    return {"n_waypoints": len(recs), "field_error_mT": {"mean": float(diff.mean()), "max": float(diff.max())},
+            "angle_error_deg": {"mean": float(ang.mean()), "max": float(ang.max())},
+            "tracking_error_rad_max": float(max(r.get("tracking_error_rad", 0.0) or 0.0 for r in recs))}

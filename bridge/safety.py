@@ -2,12 +2,15 @@
 
 A motion (from the arm's current joints through a list of via-points) passes only if
 * every value is a finite number and there are six joints;
-* every via-point is inside the joint ranges shrunk by ``joint_margin_rad``;
-* no joint moves more than ``max_step_rad`` (0.3 rad) between consecutive via-points: each via-point is one
-  command, which the arm interpolates its own way, so commands stay short (plans step <= 0.25 rad);
-* the polyline, interpolated at <= 0.01 rad per joint, is collision-free at the safety margin;
+* every via-point is inside the joint ranges shrunk by ``GATE_LIMIT_MARGIN_RAD``;
+* no joint moves more than ``GATE_MAX_STEP_RAD`` (0.3 rad) between consecutive via-points: each via-point is
+  one command, which the arm interpolates its own way, so commands stay short (plans step <= 0.25 rad);
+* the polyline, interpolated at <= ``DENSE_STEP_RAD`` (0.01 rad) per joint, is collision-free at the safety
+  margin, in a model that is itself finite (a scene with a NaN would make every check pass);
 * the commanded speed fraction is within the velocity cap.
-Each refusal names its reason. The gate counts what it refused.
+
+``check_plan`` applies the same checks to every segment of a plan, and the plan's predicted fields, before the
+first command of a run: a plan is accepted or refused whole. Each refusal names its reason and counts.
 """
 from __future__ import annotations
 
@@ -15,7 +18,8 @@ import numpy as np
 
 from twin.collision import CollisionChecker
 from twin.errors import MagtwinError
-from twin.planning import MAX_STEP_RAD, densify
+from twin.ned2 import DENSE_STEP_RAD, GATE_LIMIT_MARGIN_RAD, GATE_MAX_STEP_RAD, SPEED_CAP
+from twin.planning import densify
 
 
 class UnsafeMotion(MagtwinError):
@@ -23,8 +27,8 @@ class UnsafeMotion(MagtwinError):
 
 
 class SafetyGate:
-    def __init__(self, twin, checker: CollisionChecker | None = None, joint_margin_rad: float = 0.01,
-                 max_step_rad: float = 0.3, speed_cap: float = 0.5):
+    def __init__(self, twin, checker: CollisionChecker | None = None, joint_margin_rad: float = GATE_LIMIT_MARGIN_RAD,
+                 max_step_rad: float = GATE_MAX_STEP_RAD, speed_cap: float = SPEED_CAP):
         self.twin = twin
         self.checker = checker or CollisionChecker(twin.assembly)
         self.lo, self.hi = (twin.joint_range + [[joint_margin_rad, -joint_margin_rad]]).T
@@ -37,32 +41,47 @@ class SafetyGate:
         self.refused += 1
         raise UnsafeMotion(reason)
 
-    def check(self, q_from, via, speed: float = 0.3) -> np.ndarray:
+    def check(self, q_from, via, speed: float = 0.3, where: str = "") -> np.ndarray:
         """The validated via-points (M, 6), or UnsafeMotion."""
-        try:
-            via = np.atleast_2d(np.asarray(via, float))
-            start = np.asarray(q_from, float).reshape(1, -1)
-        except (TypeError, ValueError) as err:
-            self._refuse(f"motion is not a list of joint vectors: {err}")
-        if via.ndim != 2 or via.shape[1] != 6 or start.shape[1] != 6:
-            self._refuse(f"motion needs 6 joints per via-point, got {via.shape[-1]}")
-        path = np.vstack([start, via])
-        if not np.all(np.isfinite(path)):
-            self._refuse("motion contains NaN or infinite joint values")
-        if not (np.isfinite(speed) and 0 < speed <= self.speed_cap):
-            self._refuse(f"speed {speed:g} of the maximum is outside (0, {self.speed_cap:g}] (the velocity cap)")
+        prefix = f"{where}: " if where else ""
+        path = self._as_path(q_from, via, prefix)
+        if not (isinstance(speed, (int, float)) and np.isfinite(speed) and 0 < speed <= self.speed_cap):
+            self._refuse(f"{prefix}speed {speed!r} of the maximum is outside (0, {self.speed_cap:g}] (the velocity cap)")
         out = (path[1:] < self.lo) | (path[1:] > self.hi)
         if out.any():
             k, j = np.argwhere(out)[0]
-            self._refuse(f"via-point {k}: joint_{j + 1} = {np.degrees(path[k + 1, j]):.2f} deg is outside "
+            self._refuse(f"{prefix}via-point {k}: joint_{j + 1} = {np.degrees(path[k + 1, j]):.2f} deg is outside "
                          f"[{np.degrees(self.lo[j]):.2f}, {np.degrees(self.hi[j]):.2f}] deg (range minus margin)")
         steps = np.abs(np.diff(path, axis=0))
-        if steps.max() > self.max_step_rad:
+        if len(steps) and steps.max() > self.max_step_rad:
             k, j = np.unravel_index(np.argmax(steps), steps.shape)
-            self._refuse(f"segment {k}: joint_{j + 1} would move {np.degrees(steps[k, j]):.1f} deg in one step "
-                         f"(at most {np.degrees(self.max_step_rad):.1f} deg)")
-        dense = densify(path, MAX_STEP_RAD)
-        for q in dense:
+            self._refuse(f"{prefix}segment {k}: joint_{j + 1} would move {np.degrees(steps[k, j]):.1f} deg in one "
+                         f"step (at most {np.degrees(self.max_step_rad):.1f} deg)")
+        for q in densify(path, DENSE_STEP_RAD):
             if not self.checker.is_free(q):
-                self._refuse(f"path collides at {np.degrees(q).round(1).tolist()} deg: {self.checker.check(q).summary()}")
+                self._refuse(f"{prefix}path collides at {np.degrees(q).round(1).tolist()} deg: "
+                             f"{self.checker.check(q).summary()}")
         return path[1:]
+
+    def _as_path(self, q_from, via, prefix: str) -> np.ndarray:
+        try:
+            via = np.atleast_2d(np.asarray(via, dtype=float))
+            start = np.asarray(q_from, dtype=float).reshape(1, -1)
+        except (TypeError, ValueError) as err:
+            self._refuse(f"{prefix}motion is not a list of joint vectors: {err}")
+        if via.ndim != 2 or via.shape[1] != 6 or start.shape[1] != 6 or len(via) == 0:
+            self._refuse(f"{prefix}motion needs 6 joints per via-point, got shape {via.shape}")
+        path = np.vstack([start, via])
+        if not np.all(np.isfinite(path)):
+            self._refuse(f"{prefix}motion contains NaN or infinite joint values")
+        return path
+
+    def check_plan(self, plan, speed: float = 0.3) -> None:
+        """Every segment of a ``twin.plans.Plan`` through ``check`` and every predicted field finite, before
+        anything moves; UnsafeMotion naming the first bad waypoint."""
+        for w in plan.waypoints:
+            if not (np.all(np.isfinite(w.q)) and np.all(np.isfinite(w.B_pred_T))):
+                self._refuse(f"waypoint {w.index} ({w.label}): non-finite joints or predicted field")
+        for seg in plan.segments:
+            w = plan.waypoints[seg.end]
+            self.check(seg.q[0], seg.via, speed, where=f"plan segment to waypoint {w.index} ({w.label})")

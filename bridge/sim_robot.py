@@ -18,7 +18,8 @@ import numpy as np
 from bridge.robot import RobotError, RobotLink
 from twin.collision import CollisionChecker
 from twin.model import build_model
-from twin.planning import ACCELERATION_LIMITS, VELOCITY_LIMITS, time_parameterize
+from twin.ned2 import ACCELERATION_LIMITS, JOINTS, VELOCITY_LIMITS
+from twin.planning import time_parameterize
 
 SETTLE_S = 0.3
 
@@ -33,6 +34,7 @@ class SimRobot(RobotLink):
         self.checker = CollisionChecker(self.assembly)
         self._adr = self.assembly.joint_qpos
         self._dof = self.assembly.joint_dof
+        self._range = self.model.jnt_range[[self.model.joint(j).id for j in JOINTS]].copy()
         self.time_scale = time_scale
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -56,41 +58,64 @@ class SimRobot(RobotLink):
             return self.data.qpos[self._adr].copy()
 
     def move_joints(self, q, speed: float = 1.0) -> None:
+        """Move to q (blocking) along the rest-to-rest profile; RobotError when the move cannot start or is
+        stopped before its end (by ``stop()`` or the collision detection)."""
         q = np.asarray(q, float)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise RobotError(f"joint target must be six finite angles, got {q.tolist()!r:.120}")
+        outside = (q < self._range[:, 0] - 1e-6) | (q > self._range[:, 1] + 1e-6)
+        if outside.any():
+            j = int(np.flatnonzero(outside)[0])
+            raise RobotError(f"joint_{j + 1} target {q[j]:.4f} rad is outside its range "
+                             f"[{self._range[j, 0]:.4f}, {self._range[j, 1]:.4f}] rad")
         if not (0 < speed <= 1):
             raise RobotError(f"speed must be in (0, 1], got {speed}")
         if self._learning:
             raise RobotError("the arm is in learning mode (torque off): it cannot move")
+        if self._collision:
+            raise RobotError("a collision was detected: clear it before moving")
         self._stop.clear()
         start = self.joints()
+        self._start_depth = min(0.0, self._penetration())
         traj = time_parameterize(np.stack([start, q]), VELOCITY_LIMITS * speed, ACCELERATION_LIMITS * speed)
+        self._follow(traj)
+        self._check_real_contact()
+        if self._stop.is_set():
+            raise RobotError("the arm stopped before reaching its target: " +
+                             ("collision detected" if self._collision else "stop requested"))
+
+    def _follow(self, traj) -> None:
         dt = self.model.opt.timestep
         n_move = int(np.ceil(traj.duration_s / dt))
-        n_settle = int(SETTLE_S / dt)
+        targets = traj.sample(np.minimum(np.arange(n_move + int(SETTLE_S / dt)) * dt, traj.duration_s))
         t_wall = time.perf_counter()
-        for k in range(n_move + n_settle):
+        for k, target in enumerate(targets):
             if self._stop.is_set():
                 with self._lock:
                     self.data.ctrl[:] = self.data.qpos[self._adr]  # hold where it is
                 return
             with self._lock:
-                target = traj.sample(min(k * dt, traj.duration_s))[0]
                 self.data.ctrl[:] = target
                 mujoco.mj_step(self.model, self.data)
-                err = float(np.max(np.abs(self.data.qpos[self._adr] - target)))
-                self.max_tracking_error = max(self.max_tracking_error, err)
-                if k % 25 == 0 and not self.checker.is_free(self.data.qpos[self._adr]):
-                    self._check_real_contact()
+                if k % 25 == 0:
+                    q = self.data.qpos[self._adr]
+                    self.max_tracking_error = max(self.max_tracking_error, float(np.max(np.abs(q - target))))
+                    if not self.checker.is_free(q):
+                        self._check_real_contact()
             if self.time_scale > 0:
                 ahead = (k + 1) * dt * self.time_scale - (time.perf_counter() - t_wall)
                 if ahead > 0:
                     time.sleep(ahead)
-        self._check_real_contact()
+
+    def _penetration(self) -> float:
+        """The deepest real contact of the arm now (m, negative = penetration; 0 when none)."""
+        report = self.checker.check(self.data.qpos[self._adr])
+        return min([c.distance_m for c in report.contacts] + [0.0])
 
     def _check_real_contact(self) -> None:
-        """The collision flag: a real contact (penetration), as the Ned2's current-based detection would see."""
-        report = self.checker.check(self.data.qpos[self._adr])
-        if any(c.distance_m < 0 for c in report.contacts):
+        """The collision flag: a real contact deeper than when the move started, as the Ned2's current-based
+        detection would see it (moving out of a contact it is already in is allowed)."""
+        if self._penetration() < getattr(self, "_start_depth", 0.0) - 5e-4:
             self._collision = True
             self._stop.set()
 
@@ -105,6 +130,11 @@ class SimRobot(RobotLink):
             elif hasattr(self, "_saved_gains"):
                 gains[:], self.model.actuator_biasprm[:] = self._saved_gains
                 self.data.ctrl[:] = self.data.qpos[self._adr]
+
+    def settle(self, seconds: float) -> None:
+        """The simulated move already includes its settling time; in real time, wait as the arm would."""
+        if self.time_scale > 0:
+            time.sleep(seconds * self.time_scale)
 
     def learning_mode(self) -> bool:
         return self._learning
@@ -123,9 +153,13 @@ class SimRobot(RobotLink):
 
     # --- simulation side ---------------------------------------------------------------------------------
     def set_joints_by_hand(self, q) -> None:
-        """Hand-guiding in learning mode: the arm goes where the hand puts it."""
+        """Hand-guiding in learning mode: the arm goes where the hand puts it (within the joint ranges)."""
         if not self._learning:
             raise RobotError("set_joints_by_hand needs learning mode (torque off)")
+        q = np.asarray(q, float)
+        lo, hi = self._range.T
+        if q.shape != (6,) or not np.all(np.isfinite(q)) or np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
+            raise RobotError(f"joints {np.round(q, 4).tolist()!r:.120} are not six finite angles within the ranges")
         with self._lock:
             self.data.qpos[self._adr] = q
             self.data.qvel[:] = 0

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.runlog import HALL_CSV_HEADER
+from twin.errors import ConfigError
 from twin.io import write_csv
 
 
@@ -30,6 +32,10 @@ class TeachSession:
 
     def start(self) -> None:
         self.robot.set_learning_mode(True)
+
+    def stop(self) -> None:
+        """Torque back on: the arm holds where the hand left it."""
+        self.robot.set_learning_mode(False)
 
     def poll(self) -> dict:
         """The arm's joints mirrored into the twin, its clearance to the scene and a warning when close."""
@@ -54,12 +60,12 @@ class TeachSession:
     def finish(self, out_dir: Path | str) -> tuple[Path, Path]:
         from twin.sequence import Stop, plan_sequence
 
-        self.robot.set_learning_mode(False)
+        self.stop()
         if not self.records:
-            raise ValueError("no pose was recorded")
+            raise ConfigError("no pose was recorded: nothing to write")
         out_dir = Path(out_dir)
         rows = [[*np.round(r["q"], 9), *np.round(r["B_meas_T"] * 1e3, 5)] for r in self.records]
-        data = write_csv(out_dir / "teach.csv", [*(f"q{i}" for i in range(1, 7)), "bx_mT", "by_mT", "bz_mT"], rows)
+        data = write_csv(out_dir / "teach.csv", HALL_CSV_HEADER, rows)
         stops = [Stop(r["label"], r["q"], {"taught": True, "B_meas_mT": (r["B_meas_T"] * 1e3).round(5).tolist()},
                       None) for r in self.records]
         plan = plan_sequence(self.twin, stops, q_home=self.records[0]["q"])

@@ -24,6 +24,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from calibration.errors import DataError
+from twin.hall_model import HallModel
 
 NAMES = ["dx_m", "dy_m", "dz_m", "rot_x_rad", "rot_y_rad", "rot_z_rad", "polarization_scale",
          "offset_x_T", "offset_y_T", "offset_z_T"]
@@ -128,6 +129,7 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
                                 f"that separate them")
     if with_gain:
         warnings.append("with a gain matrix the sensor rotation offset is absorbed into K (rot_* fixed at 0)")
+    warnings += _implausible(x)
     values = {n: float(x[i]) for i, n in enumerate(names)}
     sigmas = {n: 0.0 for n in names}
     sigmas.update({free_names[k]: float(sig[k]) for k in range(len(idx))})
@@ -135,9 +137,10 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
                            len(Q), np.eye(3) + x[10:19].reshape(3, 3) if with_gain else None, warnings)
 
 
-def predicted_sigmas(twin, Q, noise_T: float, lsb_T: float = 0.13e-3) -> dict[str, float]:
-    """Parameter standard errors a trajectory Q would give under the Hall noise model (noise and LSB/sqrt 12),
-    from the Jacobian at the nominal parameters: for choosing a calibration trajectory before running it."""
+def predicted_sigmas(twin, Q, hall: HallModel = HallModel()) -> dict[str, float]:
+    """Parameter standard errors a trajectory Q would give under the Hall model (noise and LSB / sqrt 12 per
+    reading), from the Jacobian at the nominal parameters: for choosing a calibration trajectory before running
+    it."""
     _, _, mpos, mrot = twin.magnet_poses(np.asarray(Q, float))
     bare = twin.field.__class__(twin.field.sources, np.zeros(3))
     p_nom, R_nom = twin.sensor_pos, twin.sensor_rot
@@ -153,6 +156,31 @@ def predicted_sigmas(twin, Q, noise_T: float, lsb_T: float = 0.13e-3) -> dict[st
         e = np.zeros(len(x0))
         e[i] = h
         J[:, i] = (predict(x0 + e) - predict(x0 - e)) / (2 * h)
-    sigma2 = noise_T**2 + lsb_T**2 / 12
+    sigma2 = hall.sample_sigma_T**2
     cov = np.linalg.pinv(J.T @ J) * sigma2
     return {n: float(np.sqrt(max(cov[i, i], 0))) for i, n in enumerate(NAMES)}
+
+
+def _implausible(x) -> list[str]:
+    """Warnings for fitted values a real bench does not have (the fit may still have converged)."""
+    out = []
+    rotation_deg = float(np.degrees(np.linalg.norm(x[3:6])))
+    if rotation_deg > 20:
+        out.append(f"the fitted sensor rotation is {rotation_deg:.0f} deg: more than a mounted sensor is off; check "
+                   f"--sensor-rpy-deg and that the data belong to this setup")
+    if not 0.9 <= x[6] <= 1.1:
+        out.append(f"polarization scale {x[6]:.3f}: a magnet rarely differs from its grade by more than 10 %; "
+                   f"check the magnet and the data's units")
+    if np.linalg.norm(x[0:3]) > 0.02:
+        out.append(f"the sensor is {np.linalg.norm(x[0:3]) * 1e3:.0f} mm from where the setup says: check --sensor-mm")
+    return out
+
+
+def read_hall_data(path) -> tuple[np.ndarray, np.ndarray]:
+    """(joints (N,6) in rad, readings (N,3) in T) from a CSV with q1..q6 (rad) and bx_mT, by_mT, bz_mT."""
+    from calibration.odmr_fit import read_csv_columns
+
+    cols = read_csv_columns(path, [*(f"q{i}" for i in range(1, 7)), "bx_mT", "by_mT", "bz_mT"])
+    Q = np.column_stack([cols[f"q{i}"] for i in range(1, 7)])
+    b = np.column_stack([cols["bx_mT"], cols["by_mT"], cols["bz_mT"]]) * 1e-3
+    return Q, b

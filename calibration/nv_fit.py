@@ -153,3 +153,25 @@ def angular_error(axis_a, axis_b) -> float:
     a = np.asarray(axis_a) / np.linalg.norm(axis_a)
     b = np.asarray(axis_b) / np.linalg.norm(axis_b)
     return float(np.arccos(np.clip(abs(a @ b), 0, 1)))
+
+
+def read_nv_points(path, D=D_HZ, Pi=0.0, gamma=GAMMA_HZ_PER_T) -> tuple[np.ndarray, np.ndarray]:
+    """(B (N,3) in T, lines (N,2) in Hz) from a CSV with bx_mT, by_mT, bz_mT, nu1_MHz, nu2_MHz; DataError when
+    the columns look like the wrong units."""
+    from calibration.nv import field_magnitude
+    from calibration.odmr_fit import read_csv_columns
+
+    cols = read_csv_columns(path, ["bx_mT", "by_mT", "bz_mT", "nu1_MHz", "nu2_MHz"])
+    B = np.column_stack([cols["bx_mT"], cols["by_mT"], cols["bz_mT"]]) * 1e-3
+    nu = np.column_stack([cols["nu1_MHz"], cols["nu2_MHz"]]) * 1e6
+    if np.median(nu) < 1e8:
+        raise DataError(f"{path}: nu1_MHz / nu2_MHz look like GHz (median {np.median(nu) / 1e6:.4g}): give MHz")
+    if np.any(nu[:, 1] < nu[:, 0]) or np.any(nu <= 0):
+        bad = int(np.flatnonzero((nu[:, 1] < nu[:, 0]) | (nu <= 0).any(1))[0])
+        raise DataError(f"{path}: row {bad + 2}: nu1_MHz must be positive and below nu2_MHz")
+    from_lines = field_magnitude(nu[:, 0], nu[:, 1], D, Pi, gamma)
+    given = np.linalg.norm(B, axis=1)
+    if np.median(given) > 0 and np.median(from_lines / np.maximum(given, 1e-30)) > 100:
+        raise DataError(f"{path}: the field columns look like tesla (median |B| {np.median(given) * 1e3:.3g} "
+                        f"'mT', the lines say {np.median(from_lines) * 1e3:.3g} mT): bx_mT, by_mT, bz_mT must be in mT")
+    return B, nu

@@ -18,6 +18,7 @@ import numpy as np
 from calibration.nv import D_HZ, GAMMA_HZ_PER_T, lines_for_lab_fields, nv_frame, simulate_spectrum
 from calibration.nv_fit import NVFit, angular_error, fit_nv_axis
 from calibration.odmr_fit import fit_resonances
+from twin.hall_model import HallModel
 
 
 @dataclass(frozen=True)
@@ -35,8 +36,7 @@ class NVExperiment:
     D: float = D_HZ
     Pi: float = 0.0
     gamma: float = GAMMA_HZ_PER_T
-    hall_noise_T: float = 0.1e-3
-    hall_lsb_T: float = 0.13e-3
+    hall: HallModel = HallModel()
     hall_samples: int = 16
     seed: int = 0
     freqs_Hz: np.ndarray = field(default_factory=lambda: np.arange(2.55e9, 3.19e9, 0.4e6))
@@ -51,8 +51,7 @@ class NVExperiment:
         R = nv_frame(self.axis)
         spectrum = simulate_spectrum(B @ R, self.freqs_Hz, D=self.D, Pi=self.Pi, gamma=self.gamma, rng=self.rng)
         lines = fit_resonances(self.freqs_Hz, spectrum).nu_Hz
-        noise = self.rng.normal(0, self.hall_noise_T, (self.hall_samples, 3))
-        hall = np.mean(np.round((B + noise) / self.hall_lsb_T) * self.hall_lsb_T, axis=0)
+        hall = self.hall.reading(B, self.hall_samples, self.rng)
         return Measurement(np.asarray(q), B, hall, lines)
 
     def fit(self, measurements) -> NVFit:

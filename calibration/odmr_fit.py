@@ -1,7 +1,6 @@
 """Two-Lorentzian fit of an ODMR spectrum: the two lines with standard errors."""
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,6 +9,7 @@ from scipy.optimize import least_squares
 from scipy.signal import find_peaks
 
 from calibration.errors import DataError
+from twin.textfiles import read_csv_columns as _read_csv_columns
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,11 @@ def fit_resonances(freqs_Hz, signal) -> ResonanceFit:
         raise DataError("spectrum contains NaN or infinite values")
     order = np.argsort(f)
     f, y = f[order], y[order]
+    if np.any(np.diff(f) <= 0):
+        raise DataError("spectrum has repeated frequencies: one signal value per frequency")
     base = float(np.median(y))
+    if not base > 0:
+        raise DataError(f"spectrum baseline is {base:g}: give the normalised or raw signal (positive counts)")
     step = float(np.median(np.diff(f)))
     smooth = np.convolve(base - y, np.ones(5) / 5, mode="same")
     peaks, props = find_peaks(smooth, distance=max(1, int(3e6 / step)), prominence=0)
@@ -60,7 +64,30 @@ def fit_resonances(freqs_Hz, signal) -> ResonanceFit:
     cov_scaled = np.linalg.pinv(fit.jac.T @ fit.jac) * s2  # in the well-conditioned scaled parameters
     sig = np.sqrt(np.diag(cov_scaled)) * scale
     idx = np.argsort(p[:2])
-    return ResonanceFit(p[:2][idx], sig[:2][idx], p[2:4][idx], p[4:6][idx], float(p[6]), float(np.sqrt(s2)))
+    result = ResonanceFit(p[:2][idx], sig[:2][idx], p[2:4][idx], p[4:6][idx], float(p[6]), float(np.sqrt(s2)))
+    _check_significant(result, sig[4:6][idx], f)
+    return result
+
+
+MIN_DEPTH_SIGMAS = 5.0
+
+
+def _check_significant(fit: ResonanceFit, depth_sigma, f) -> None:
+    """DataError when the fitted dips do not stand out of the noise: a fit of pure noise returns lines with
+    small formal errors, which would be believed."""
+    depth_abs = fit.depth * fit.baseline
+    noise = fit.residual_rms
+    weak = (fit.depth < MIN_DEPTH_SIGMAS * depth_sigma) | (depth_abs < 4 * noise) | ~np.isfinite(fit.sigma_Hz)
+    too_wide = fit.fwhm_Hz > 0.5 * (f[-1] - f[0])
+    if np.any(weak | too_wide):
+        raise DataError(f"no resonance stands out of the noise (dip depths {np.round(depth_abs, 5).tolist()} against "
+                        f"noise {noise:.2g} per point): this spectrum cannot give its lines")
+
+
+def is_spectrum_csv(path: Path | str) -> bool:
+    """Whether ``path`` is a spectrum CSV of ours (its header): the only kind of file a new one may replace."""
+    with open(path, encoding="utf-8") as fh:
+        return fh.readline().strip() == "freq_MHz,signal"
 
 
 def read_spectrum(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
@@ -71,37 +98,4 @@ def read_spectrum(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
 
 def read_csv_columns(path: Path | str, required: list[str]) -> dict[str, np.ndarray]:
     """The named numeric columns of a CSV; DataError naming what is missing or not a finite number."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: file not found")
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        header = reader.fieldnames or []
-        missing = [c for c in required if c not in header]
-        if missing:
-            raise DataError(f"{path}: missing column(s) {', '.join(missing)}; has {', '.join(header) or 'none'}")
-        rows = list(reader)
-    if not rows:
-        raise DataError(f"{path}: no data rows")
-    out = {}
-    for c in header:
-        try:
-            values = np.array([float(r[c]) for r in rows])
-        except (TypeError, ValueError):
-            if c in required:
-                bad = next(i for i, r in enumerate(rows) if not _is_float(r[c]))
-                raise DataError(f"{path}: row {bad + 2}, column {c}: {rows[bad][c]!r} is not a number") from None
-            continue
-        if c in required and not np.all(np.isfinite(values)):
-            bad = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise DataError(f"{path}: row {bad + 2}, column {c}: {values[bad]} is not a finite number")
-        out[c] = values
-    return out
-
-
-def _is_float(s) -> bool:
-    try:
-        float(s)
-        return True
-    except (TypeError, ValueError):
-        return False
+    return _read_csv_columns(path, required, "CSV file", error=DataError)

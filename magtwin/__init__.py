@@ -1,6 +1,9 @@
 """magtwin: digital twin and hardware bridge for robotic vector-field alignment of spin-based quantum sensors.
 
-Packages: ``twin`` (model, field, collisions), ``bridge`` (robots and sensors), ``calibration`` (fits);
-this package holds the command line that ties them together.
+Packages: ``twin`` (model, field, collisions, IK, design, planning, plans), ``calibration`` (fits),
+``bridge`` (robots and sensors); this package ties them together for people: the command line, the jobs it
+runs, the rehearsal.
 """
-__version__ = "0.1.0"
+from twin._version import __version__
+
+__all__ = ["__version__"]

@@ -7,7 +7,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from twin.assets import asset, scene_path
-from twin.config import format_validation_error, read_toml
+from twin.config import format_validation_error
+from twin.textfiles import read_toml
 from twin.errors import AssetError, ConfigError
 
 
@@ -79,7 +80,7 @@ class Experiment(_Strict):
 
 def load_experiment(path: Path | str | None = None, scene: str | None = None) -> Experiment:
     path = Path(path) if path else asset("experiments", "default.toml")
-    data = read_toml(path)
+    data = read_toml(path, "experiment file")
     if scene:
         data.setdefault("experiment", {})["scene"] = scene
     try:

@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from calibration.calfile import apply_calibration, load_calibration, write_calibration
 from calibration.errors import DataError
 from calibration.hall_fit import fit_hall, predicted_sigmas
+from twin.hall_model import HallModel
 from calibration.trajectory import calibration_trajectory
 from twin import SensorPose, Setup, ToolSpec, Twin
 from twin.magnet import MagnetSpec
@@ -74,7 +75,7 @@ def test_calibrated_twin_predicts_held_out_poses(bench, tmp_path):
 
 def test_predicted_sigmas_match_the_fit(bench):
     nominal, _, Q, b = bench
-    pred = predicted_sigmas(nominal, Q, 0.1e-3 / 4, lsb_T=0.13e-3 / 4)  # 16-sample means
+    pred = predicted_sigmas(nominal, Q, HallModel(noise_T=0.1e-3 / 4, lsb_T=0.13e-3 / 4))  # 16-sample means
     fit = fit_hall(nominal, Q, b).sigmas
     for k in ("dx_m", "rot_y_rad", "polarization_scale"):
         assert 0.5 < fit[k] / pred[k] < 2, (k, fit[k], pred[k])

@@ -24,7 +24,7 @@ def wheel(tmp_path_factory):
 def test_wheel_carries_the_assets(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     for required in ("twin/assets/mjcf/ned2.xml", "twin/assets/mjcf/magnet_tool.xml", "twin/assets/scenes/free.xml",
-                     "twin/assets/tools/default.toml", "magtwin/cli.py", "bridge/__init__.py",
+                     "twin/assets/tools/default.toml", "magtwin/cli/__init__.py", "bridge/__init__.py",
                      "calibration/__init__.py"):
         assert required in names
     assert not any(n.endswith(".stl") for n in names)  # no Niryo mesh is shipped

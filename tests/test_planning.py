@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from twin import CollisionChecker, Setup, Twin
-from twin.planning import (ACCELERATION_LIMITS, MAX_STEP_RAD, VELOCITY_LIMITS, PlannerProcess, densify,
+from twin.ned2 import ACCELERATION_LIMITS, DENSE_STEP_RAD, VELOCITY_LIMITS
+from twin.planning import (PlannerProcess, densify,
                            first_collision, plan_path, time_parameterize)
 
 
@@ -37,8 +38,8 @@ def test_random_problems_give_densely_valid_paths(scene, planner, rng):
         planned += len(r.path) > 2
         np.testing.assert_allclose(r.path[0], a)
         np.testing.assert_allclose(r.path[-1], b)
-        dense = densify(r.path, MAX_STEP_RAD)
-        assert np.max(np.abs(np.diff(dense, axis=0))) <= MAX_STEP_RAD + 1e-12
+        dense = densify(r.path, DENSE_STEP_RAD)
+        assert np.max(np.abs(np.diff(dense, axis=0))) <= DENSE_STEP_RAD + 1e-12
         assert verify.free_mask(dense).all()
         assert np.all(dense >= t.joint_range[:, 0] - 1e-9) and np.all(dense <= t.joint_range[:, 1] + 1e-9)
     assert solved >= 9

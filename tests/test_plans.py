@@ -1,4 +1,4 @@
-"""Plan files: documented, versioned, and refused for another setup."""
+"""Plan files: one module owns the format; reading is strict; an edited plan is refused; another setup is refused."""
 import json
 import subprocess
 import sys
@@ -6,10 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from twin import Setup, ToolSpec, Twin
+from twin import CollisionChecker, Setup, ToolSpec, Twin
 from twin.magnet import MagnetSpec
-from twin.plans import PlanError, check_setup, load_plan, setup_fingerprint
 from twin.planning import densify
+from twin.plans import FORMAT, VERSION, Plan, PlanError, check_setup, content_digest, setup_fingerprint
 from twin.scan import grid, run_scan
 from twin.sequence import plan_sequence
 
@@ -23,30 +23,38 @@ def planned(tmp_path_factory):
     return twin, scan, path
 
 
+def _data(path):
+    return json.loads(path.read_text())
+
+
+def _rehash(data):
+    data["content_sha256"] = content_digest(data)
+    return data
+
+
 def test_plan_round_trip_and_contents(planned):
     twin, scan, path = planned
-    plan = load_plan(path)
-    assert plan["format"] == "magtwin.plan" and plan["version"] == 1
-    reachable = sum(p.reachable for p in scan.points)
-    assert len(plan["waypoints"]) - 1 + len(plan["skipped"]) == len(scan.points)
-    assert len(plan["waypoints"]) - 1 >= 1 and reachable >= 1
-    times = [w["t_s"] for w in plan["waypoints"]]
+    plan = Plan.load(path)
+    data = _data(path)
+    assert data["format"] == FORMAT and data["version"] == VERSION == 2
+    assert plan.n_targets + len(plan.skipped) == len(scan.points) and plan.n_targets >= 1
+    times = [w.t_s for w in plan.waypoints]
     assert times == sorted(times) and times[0] == 0
-    for seg in plan["segments"]:
-        q = np.array(seg["q_rad"])
-        np.testing.assert_allclose(q[0], plan["waypoints"][seg["from"]]["q_rad"], atol=1e-8)
-        np.testing.assert_allclose(q[-1], plan["waypoints"][seg["to"]]["q_rad"], atol=1e-8)
-        from twin import CollisionChecker
-
-        assert CollisionChecker(twin.assembly).free_mask(densify(q)).all()
-    for w in plan["waypoints"][1:]:  # predicted B is what the twin computes at the stored joints
-        np.testing.assert_allclose(w["B_pred_mT"], twin.state(w["q_rad"]).B_sensor * 1e3, atol=1e-5)
+    checker = CollisionChecker(twin.assembly)
+    for seg in plan.segments:
+        np.testing.assert_allclose(seg.q[0], plan.waypoints[seg.start].q, atol=1e-9)
+        np.testing.assert_allclose(seg.q[-1], plan.waypoints[seg.end].q, atol=1e-9)
+        assert checker.free_mask(densify(seg.q)).all()
+    for w in plan.waypoints[1:]:  # predicted B is what the twin computes at the stored joints
+        np.testing.assert_allclose(w.B_pred_T, twin.state(w.q).B_sensor, atol=1e-8)
     check_setup(plan, setup_fingerprint(twin))  # same setup: accepted
+    again = Plan.from_json(plan.to_json())  # writing what was read gives the same plan and digest
+    assert again.content_sha256 == plan.content_sha256 == data["content_sha256"]
 
 
 def test_plan_refused_for_another_setup(planned):
     _, _, path = planned
-    plan = load_plan(path)
+    plan = Plan.load(path)
     with pytest.raises(PlanError, match="another scene"):
         check_setup(plan, setup_fingerprint(Twin(Setup(scene="cryostat"))))
     small = ToolSpec(magnet=MagnetSpec(diameter_m=0.02, length_m=0.02))
@@ -60,10 +68,55 @@ def test_bad_plan_files(tmp_path):
     (tmp_path / "junk.json").write_text("{not json")
     (tmp_path / "other.json").write_text(json.dumps({"format": "something"}))
     (tmp_path / "v9.json").write_text(json.dumps({"format": "magtwin.plan", "version": 9}))
-    for name, says in (("missing.json", "does not exist"), ("junk.json", "not valid JSON"),
-                       ("other.json", "not a magtwin plan"), ("v9.json", "version 9 is not supported")):
+    (tmp_path / "list.json").write_text("[1, 2]")
+    (tmp_path / "binary.json").write_bytes(b"\x00\x01\xff")
+    (tmp_path / "latin.json").write_bytes('{"format": "magtwin.plan", "label": "\xe9"}'.encode("latin-1"))
+    (tmp_path / "folder.json").mkdir()
+    for name, says in (("missing.json", "not found"), ("junk.json", "not valid JSON"),
+                       ("other.json", "not a magtwin plan"), ("v9.json", "version 9 is not supported"),
+                       ("list.json", "not a magtwin plan"), ("binary.json", "binary"), ("latin.json", "not UTF-8"),
+                       ("folder.json", "is a folder")):
         with pytest.raises(PlanError, match=says):
-            load_plan(tmp_path / name)
+            Plan.load(tmp_path / name)
+
+
+@pytest.mark.parametrize("mutate, says", [
+    (lambda d: d["waypoints"][1]["q_rad"].__setitem__(2, "0.5"), "valid number"),
+    (lambda d: d["waypoints"][1]["q_rad"].__setitem__(2, True), "valid number"),
+    (lambda d: d["waypoints"][1]["B_pred_mT"].__setitem__(0, float("nan")), "finite number"),
+    (lambda d: d["segments"][0]["q_rad"][1].__setitem__(0, float("inf")), "finite number"),
+    (lambda d: d["waypoints"][1].__setitem__("t_s", -1.0), "greater than or equal to 0"),
+    (lambda d: d["waypoints"].insert(2, dict(d["waypoints"][1])), "index 1"),
+    (lambda d: d["waypoints"][2].__setitem__("t_s", 0.01), "times must not go backwards"),
+    (lambda d: d["segments"][0]["t_s"].reverse(), "times that go backwards"),
+    (lambda d: d["segments"][0]["q_rad"].pop(), "points but"),
+    (lambda d: d["segments"][0]["q_rad"][-1].__setitem__(0, 0.1), "does not end at the waypoint"),
+    (lambda d: d["segments"].pop(), "segments for"),
+    (lambda d: d["waypoints"][1].__setitem__("extra", 1), "extra"),
+])
+def test_inconsistent_plans_are_refused_even_with_a_matching_digest(planned, mutate, says):
+    """A generator bug, or a careful hand, that recomputes the digest still gets a plan refused: the structure
+    itself is checked, not only the digest."""
+    _, _, path = planned
+    data = _data(path)
+    assert len(data["waypoints"]) >= 3
+    mutate(data)
+    with pytest.raises(PlanError, match=says):
+        Plan.from_json(_rehash(data))
+
+
+def test_edits_of_what_moves_the_arm_are_refused_labels_are_not(planned):
+    _, _, path = planned
+    data = _data(path)
+    data["waypoints"][1]["q_rad"][0] += 1e-4  # a careful, small, still valid edit
+    with pytest.raises(PlanError, match="does not match its content_sha256"):
+        Plan.from_json(data)
+    data = _data(path)
+    data["waypoints"][1]["label"] = "renamed"
+    data["comment"] = "checked by hand"
+    data["skipped"].append({"label": "x", "reason": "why not"})
+    plan = Plan.from_json(data)
+    assert plan.waypoints[1].label == "renamed" and plan.content_sha256 == _data(path)["content_sha256"]
 
 
 def test_plan_cli_writes_a_plan_and_nothing_on_error(tmp_path):
@@ -73,10 +126,15 @@ def test_plan_cli_writes_a_plan_and_nothing_on_error(tmp_path):
     p = subprocess.run([sys.executable, "-m", "magtwin", "plan", "--targets", str(targets), "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
-    assert len(load_plan(out)["waypoints"]) == 3
+    assert len(Plan.load(out).waypoints) == 3
     bad = tmp_path / "bad.csv"
     bad.write_text("alpha,beta\n1,2\n")
     out2 = tmp_path / "plan2.json"
     p = subprocess.run([sys.executable, "-m", "magtwin", "plan", "--targets", str(bad), "--out", str(out2)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "alpha_y_deg" in p.stderr and not out2.exists()
+    mine = tmp_path / "notes.json"
+    mine.write_text('{"mine": true}')
+    p = subprocess.run([sys.executable, "-m", "magtwin", "plan", "--targets", str(targets), "--out", str(mine)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "not a plan file magtwin wrote" in p.stderr and json.loads(mine.read_text())["mine"]

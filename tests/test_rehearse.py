@@ -77,18 +77,34 @@ def test_recording_verifies_and_holds_the_entities(rehearsal):
         assert entity in printed, entity
 
 
-def test_a_second_rehearsal_replaces_the_first(rehearsal, tmp_path):
-    from magtwin.rehearse import _clear_previous
+def test_rehearse_never_touches_files_it_did_not_write(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "cal.toml").write_text("my calibration")
+    (out / "run_real").mkdir()
+    (out / "run_real" / "run.jsonl").write_text('{"type": "start"}\n')
+    p = subprocess.run([sys.executable, "-m", "magtwin", "rehearse", "--out", str(out)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 2 and "did not write" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert (out / "cal.toml").read_text() == "my calibration"
+    assert (out / "run_real" / "run.jsonl").read_text() == '{"type": "start"}\n'
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["mine"]  # nothing left beside it either
 
-    out, _, _ = rehearsal
-    target = tmp_path / "again"
+
+def test_a_failed_rehearsal_leaves_the_folder_as_it_was(rehearsal, tmp_path):
     import shutil
 
-    shutil.copytree(out, target)
-    (target / "notes.txt").write_text("mine")  # not the rehearsal's: kept
-    _clear_previous(target)
-    left = sorted(p.name for p in target.iterdir())
-    assert left == ["notes.txt"], left
+    out, _, _ = rehearsal
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    before = sorted(str(x.relative_to(again)) for x in again.rglob("*"))
+    bad = tmp_path / "exp.toml"
+    bad.write_text("[robot]\nconnection = \"127.0.0.1:1\"\n")  # nothing listens there: fails at the first stage
+    p = subprocess.run([sys.executable, "-m", "magtwin", "rehearse", "--experiment", str(bad), "--out", str(again)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert sorted(str(x.relative_to(again)) for x in again.rglob("*")) == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["again", "exp.toml"]
 
 
 @pytest.mark.parametrize("content, says", [

@@ -74,9 +74,12 @@ def test_scan_cli_writes_results_png_and_summary(tmp_path):
 
 
 @pytest.mark.parametrize("args, says", [
-    (["--alpha-y-deg", "0", "100"], "outside the allowed [-90, 90] deg"),
+    (["--alpha-y-deg", "0", "100"], "--alpha-y-deg: 100 is outside [-90, 90]"),
+    (["--alpha-y-deg", "60", "10"], "is empty"),
     (["--field-mT", "900"], "achievable"),
-    (["--step-deg", "0"], "step must be a positive"),
+    (["--step-deg", "0"], "--step-deg: 0 is outside [0.1, 90]"),
+    (["--step-deg", "nan"], "not a finite number"),
+    (["--step-deg", "0.1", "--alpha-z-deg", "-180", "180"], "more than the 20000"),
 ])
 def test_scan_bad_input_one_line(args, says):
     p = subprocess.run([sys.executable, "-m", "magtwin", "scan", *args], capture_output=True, text=True, timeout=120)

@@ -116,3 +116,44 @@ def test_scene_import_cli(home):
     p = subprocess.run([sys.executable, "-m", "magtwin", "scene", "import", str(home / "nope.stl"), "--name", "x",
                         "--units", "mm", "--sample", "0", "0", "1"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "does not exist" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_import_refuses_what_would_break_later_commands(home):
+    ring = _ring(home / "ring.stl")
+    with pytest.raises(SceneError, match="built-in scene"):
+        import_scene(ring, "confocal", "mm", (300, 0, 60, 0, 0, 0), (300, 0, 150))
+    with pytest.raises(SceneError, match="sample point is inside"):
+        import_scene(ring, "ring", "mm", (300, 0, 60, 0, 0, 0), (346.98, 17.10, 60))  # in the ring's wall
+    with pytest.raises(SceneError, match="above the table"):
+        import_scene(ring, "ring", "mm", (300, 0, 60, 0, 0, 0), (300, 0, -5))
+    flat = np.array([[0.3, 0, 0.05], [0.4, 0, 0.05], [0.3, 0.1, 0.05], [0.4, 0.1, 0.05]])  # a part MuJoCo cannot hull
+    cube = trimesh.creation.box((0.05, 0.05, 0.05)).vertices + [0.3, 0.2, 0.03]
+    import twin.scenes as scenes
+
+    original = scenes.decompose
+    try:
+        scenes.decompose = lambda v, f, **kw: [flat]
+        with pytest.raises(SceneError, match="no solid part"):
+            import_scene(ring, "flat", "mm", (300, 0, 61, 0, 0, 0), (300, 0, 150))
+        scenes.decompose = lambda v, f, **kw: [flat, cube]
+        with warnings.catch_warnings(record=True):
+            result = import_scene(ring, "mixed", "mm", (300, 0, 62, 0, 0, 0), (300, 0, 150))
+        assert result.n_parts == 1 and any("degenerate" in n for n in result.warnings)
+        Twin(Setup(scene="mixed"))  # and the scene works afterwards
+    finally:
+        scenes.decompose = original
+    theirs = home / "home" / "scenes" / "lab.xml"
+    theirs.parent.mkdir(parents=True, exist_ok=True)
+    theirs.write_text("<mujoco/>")  # a colleague's hand-written scene
+    with pytest.raises(SceneError, match="did not write it"):
+        import_scene(ring, "lab", "mm", (300, 0, 60, 0, 0, 0), (300, 0, 150))
+    assert theirs.read_text() == "<mujoco/>"
+    assert sorted(p.name for p in theirs.parent.iterdir()) == ["lab.xml", "mixed.xml"]  # nothing half-written
+
+
+def test_a_sensor_inside_an_obstacle_is_refused(home):
+    from twin.errors import ConfigError
+    from twin.setup import SensorPose
+
+    with pytest.raises(ConfigError, match="inside stage"):
+        Twin(Setup(scene="confocal", sensor=SensorPose(position_m=(0.36, 0.0, 0.09))))

@@ -160,7 +160,7 @@ def _bare_mink_solve(twin, target_pos, target_axis, iterations=60):
     """Baseline: mink alone, one seed (home), same tasks and tolerance, no collision re-check."""
     import mink
 
-    from twin.ik import HOME
+    from twin.ned2 import HOME
     from twin.model import MAGNET_SITE
 
     cfg = mink.Configuration(twin.model, HOME.copy())

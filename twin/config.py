@@ -6,7 +6,6 @@ dataclasses of ``twin.magnet`` and ``twin.setup``, which check the physics (size
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Literal
 
@@ -15,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from twin.assets import asset
 from twin.errors import ConfigError, MagnetSpecError
 from twin.magnet import GRADES_T, HolderSpec, MagnetSpec, ToolSpec
+from twin.textfiles import read_toml
 
 
 class _Strict(BaseModel):
@@ -79,7 +79,10 @@ def parse_tool(data: dict, where: str = "tool", overrides: dict | None = None) -
     """A ToolSpec from a TOML-like dict; ``overrides`` ({"magnet": {...}}) win over ``data``."""
     merged = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
     for section, values in (overrides or {}).items():
-        merged.setdefault(section, {}).update({k: v for k, v in values.items() if v is not None})
+        given = {k: v for k, v in values.items() if v is not None}
+        if not isinstance(merged.setdefault(section, {}), dict):
+            raise ConfigError(f"{where}: [{section}] must be a table of keys, got {merged[section]!r}")
+        merged[section].update(given)
     try:
         model = ToolFile.model_validate(merged)
     except ValidationError as err:
@@ -87,17 +90,7 @@ def parse_tool(data: dict, where: str = "tool", overrides: dict | None = None) -
     return tool_from_file_model(model)
 
 
-def read_toml(path: Path | str) -> dict:
-    path = Path(path)
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML ({err})") from None
-
-
 def load_tool(path: Path | str | None = None, overrides: dict | None = None) -> ToolSpec:
     """The tool from a TOML file (default: ``assets/tools/default.toml``)."""
     path = Path(path) if path is not None else asset("tools", "default.toml")
-    return parse_tool(read_toml(path), where=str(path), overrides=overrides)
+    return parse_tool(read_toml(path, "tool file"), where=str(path), overrides=overrides)

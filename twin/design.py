@@ -32,12 +32,12 @@ from scipy.spatial.transform import Rotation
 from twin.errors import ConfigError
 from twin.field import dipole_moment_for_field
 from twin.field_task import FieldTask
-from twin.ik import HOME, SHOULDER, PoseIK
+from twin.ik import PoseIK
+from twin.ned2 import HOME, PLANNING_LIMIT_MARGIN_RAD
 from twin.placements import RESIDUAL_TOL_T, Placements, ToolClearance, field_placements
 from twin.rotations import angle_between, frames_with_x
 from twin.scan import distance_limits
 from twin.targets import pose_for_field
-from twin.twin import PLANNING_LIMIT_MARGIN_RAD
 from twin.workspace import fibonacci_sphere
 
 SIMILARITY_D_T = 3e-3
@@ -245,7 +245,7 @@ class FieldDesigner:
         """Every placement making Bw (world) from directions above the stage, with the tool's own clearance."""
         p = self.twin.sensor_pos
         placements = field_placements(self.twin.field, p, Bw, self._survey_directions)
-        reach = np.linalg.norm(placements.positions - SHOULDER, axis=1) <= self.ik.reach_m
+        reach = np.linalg.norm(placements.positions - self.twin.shoulder_pos, axis=1) <= self.ik.reach_m
         exact = placements.residual_T < RESIDUAL_TOL_T
         away = np.linalg.norm(placements.positions - p, axis=1) >= self.limits.min_m
         placements = placements.subset(reach & exact & away)

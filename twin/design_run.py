@@ -84,3 +84,21 @@ def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, m
         if progress:
             progress(k + 1, len(order))
     return grid
+
+
+DESIGN_HEADER = ["alpha_y_deg", "alpha_z_deg", "method", "ok", "similarity", "angle_error_deg", "amplitude_error_mT",
+                 "clearance_mm", *[f"q{i}_rad" for i in range(1, 7)], "bx_target_mT", "by_target_mT", "bz_target_mT",
+                 "bx_mT", "by_mT", "bz_mT", "reason"]
+
+
+def design_table(grid: DesignGrid) -> tuple[list[str], list[list]]:
+    """One row per target of the auto choice, for people (deg, mm, mT); joints in rad."""
+    rows = []
+    for p in grid.points:
+        d = p.auto
+        q = d.q if d.ok else np.full(6, np.nan)
+        rows.append([round(np.degrees(p.alpha_y), 6), round(np.degrees(p.alpha_z), 6), d.method, int(d.ok),
+                     round(d.similarity, 6), round(np.degrees(d.angle_error_rad), 6),
+                     round(d.amplitude_error_T * 1e3, 6), round(d.clearance_m * 1e3, 3), *np.round(q, 8),
+                     *np.round(d.B_target * 1e3, 6), *np.round(d.B_achieved * 1e3, 6), d.reason or ""])
+    return DESIGN_HEADER, rows

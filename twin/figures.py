@@ -1,15 +1,19 @@
-"""PNG figures (matplotlib, Agg backend: no display needed)."""
+"""PNG figures, drawn with matplotlib's object API (``Figure`` with its own canvas): no display needed, and
+no global backend is changed for whoever imports this (a notebook keeps its own)."""
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from twin.scan import ScanResult
 
-from twin.scan import ScanResult  # noqa: E402
+
+def _subplots(*args, **kw):
+    fig = Figure(figsize=kw.pop("figsize", None), constrained_layout=kw.pop("constrained_layout", True))
+    return fig, fig.subplots(*args, **kw)
 
 
 def save_figure(fig, path: Path | str) -> Path:
@@ -22,7 +26,6 @@ def save_figure(fig, path: Path | str) -> Path:
         tmp.replace(path)
     finally:
         tmp.unlink(missing_ok=True)
-        plt.close(fig)
     return path
 
 
@@ -42,7 +45,7 @@ def scan_figure(result: ScanResult, path: Path) -> Path:
         if not p.reachable:
             unreachable.append((np.degrees(p.alpha_z), np.degrees(p.alpha_y)))
     lim = np.nanmax(np.abs(design))
-    fig, axes = plt.subplots(2, 4, figsize=(16, 7), constrained_layout=True)
+    fig, axes = _subplots(2, 4, figsize=(16, 7), constrained_layout=True)
     # pixel centres on the grid values
     hz = (az[1] - az[0]) / 2 if len(az) > 1 else 0.5
     hy = (ay[1] - ay[0]) / 2 if len(ay) > 1 else 0.5
@@ -83,7 +86,7 @@ def ramp_figure(twin, steps, path: Path) -> Path:
     dist_only = np.array([s.distance_only_T for s in steps]) * 1e3
     tilt = np.array([s.tilt_assisted_T for s in steps]) * 1e3
     r = np.linspace(r_lat.min() * 0.9, r_lat.max() * 1.05, 400)
-    fig, axes = plt.subplots(3, 1, figsize=(7, 10), constrained_layout=True)
+    fig, axes = _subplots(3, 1, figsize=(7, 10), constrained_layout=True)
     ax = axes[0]
     ax.plot(r * 1e3, on_axis_field(twin.field, r) * 1e3, "k-", lw=1, label="exact on-axis |B|(r)")
     for x in r_lat:
@@ -115,7 +118,7 @@ def workspace_figure(volume, dex_slice, sensor_pos, path: Path) -> Path:
     slice with the sensor marked."""
     reached = volume.counts > 0
     v, o = volume.voxel_m, volume.origin
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5), constrained_layout=True)
+    fig, axes = _subplots(1, 3, figsize=(16, 5), constrained_layout=True)
     top = reached.mean(axis=2).T
     ext = (o[0], o[0] + v * reached.shape[0], o[1], o[1] + v * reached.shape[1])
     im = axes[0].imshow(top, origin="lower", extent=ext, cmap="viridis")
@@ -155,13 +158,13 @@ def collision_figure(result, summary: dict, title: str, path: Path) -> Path:
         status[i, j] = 0 if p.reachable else (1 if p.reason in COLLIDING else 2)
     hz = (az[1] - az[0]) / 2 if len(az) > 1 else 0.5
     hy = (ay[1] - ay[0]) / 2 if len(ay) > 1 else 0.5
-    fig, ax = plt.subplots(figsize=(7 + 0.05 * len(az), 5.5), constrained_layout=True)
+    fig, ax = _subplots(figsize=(7 + 0.05 * len(az), 5.5), constrained_layout=True)
     cmap = ListedColormap(["tab:blue", "tab:red", "0.75"])
     ax.imshow(status, cmap=cmap, vmin=-0.5, vmax=2.5, extent=(az[0] - hz, az[-1] + hz, ay[-1] + hy, ay[0] - hy),
               aspect="auto")
     ax.set_xlabel("alpha_z (deg)")
     ax.set_ylabel("alpha_y (deg)")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:red", "0.75")]
+    handles = [Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:red", "0.75")]
     ax.legend(handles, [f"free {summary['n_free']}", f"colliding {summary['n_colliding']}",
                         f"unreachable {summary['n_unreachable']}"], loc="upper left", bbox_to_anchor=(1.01, 1))
     hits = ", ".join(f"{k} {v}" for k, v in list(summary["colliding_with"].items())[:4])
@@ -188,7 +191,7 @@ def design_figure(result, path: Path, title: str = "") -> Path:
     hy = (ay[1] - ay[0]) / 2 if len(ay) > 1 else 0.5
     extent = (az[0] - hz, az[-1] + hz, ay[-1] + hy, ay[0] - hy)
     cmap = ListedColormap(["tab:blue", "tab:green", "tab:orange", "tab:red"])
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), constrained_layout=True)
+    fig, axes = _subplots(1, 2, figsize=(13, 5.5), constrained_layout=True)
     s = result.summary()
     for ax, data, label in ((axes[0], axis_map, "axis-aligned poses (paper Fig. 3A)"),
                             (axes[1], design_map, f"designed: auto coverage {100 * s['coverage']['auto']:.0f} %")):
@@ -196,7 +199,7 @@ def design_figure(result, path: Path, title: str = "") -> Path:
         ax.set_xlabel("alpha_z (deg)")
         ax.set_ylabel("alpha_y (deg)")
         ax.set_title(label)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:green", "tab:orange", "tab:red")]
+    handles = [Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:green", "tab:orange", "tab:red")]
     axes[1].legend(handles, ["axis", "field-ik", "replace", "not covered"], loc="upper left", bbox_to_anchor=(1.01, 1))
     fig.suptitle(f"{title}: S >= 0.95 and <= 1 deg")
     return save_figure(fig, path)
@@ -206,7 +209,7 @@ def rehearsal_figures(summary: dict, out: Path) -> list[Path]:
     """Calibration (fitted vs true offsets) and NV (error and sigma per run) figures for the report."""
     out = Path(out)
     c = summary["calibration"]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    fig, axes = _subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     names = ["rot x", "rot y (alpha_y)", "rot z (alpha_z)"]
     axes[0].bar(np.arange(3) - 0.2, c["rotation_offset_deg"], 0.4, yerr=np.array(c["rotation_sigma_deg"]) * 3,
                 label="fitted (3 sigma)")
@@ -220,7 +223,7 @@ def rehearsal_figures(summary: dict, out: Path) -> list[Path]:
     paths = [save_figure(fig, out / "calibration.png")]
     nv = summary["nv"]
     runs = [k for k in ("trajectory_1", "trajectory_2", "adaptive") if nv[k].get("error_deg") is not None]
-    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    fig, ax = _subplots(figsize=(6, 4), constrained_layout=True)
     ax.bar(np.arange(len(runs)) - 0.2, [nv[k]["error_deg"] for k in runs], 0.4, label="error vs truth")
     ax.bar(np.arange(len(runs)) + 0.2, [min(nv[k]["sigma_deg"], 90) for k in runs], 0.4, label="reported 1 sigma")
     ax.set_xticks(range(len(runs)), [r.replace("_", " ") for r in runs])

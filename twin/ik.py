@@ -16,17 +16,15 @@ import numpy as np
 from twin.collision import CollisionChecker, CollisionReport
 from twin.model import MAGNET_SITE
 from twin.rotations import angle_between
-from twin.twin import PLANNING_LIMIT_MARGIN_RAD, Twin
+from twin.ned2 import HOME, PLANNING_LIMIT_MARGIN_RAD, WRIST_REACH_M
+from twin.twin import Twin
 
-HOME = np.array([0.0, 0.5, -1.25, 0.0, 0.0, 0.0])
 # Elbow/wrist postures tried after the caller's start and the home pose; joint 1 is set to face the target.
 POSTURES = np.array([[0, 0.0, 0.0, 0, -1.0, 0], [0, -0.6, 0.3, 0, -1.2, 0], [0, 0.3, -0.8, 0, -0.5, 0],
                      [0, -0.3, -0.3, 1.2, -1.0, -1.0], [0, -0.3, -0.3, -1.2, -1.0, 1.0],
                      [0, -0.9, 0.9, 0, -1.5, 0], [0, 0.4, 0.6, 0, 1.2, 0]])
 
 REASONS = ("out_of_reach", "joint_limits", "self_collision", "scene_collision", "no_convergence")
-WRIST_REACH_M = 0.4586  # max distance of the joint-5 anchor from the joint-2 anchor (ned2 README section 10)
-SHOULDER = np.array([0.0, 0.0, 0.1663])  # joint-2 anchor, world
 
 
 @dataclass
@@ -112,7 +110,7 @@ class PoseIK:
         target_axis = np.asarray(target_axis, float) / np.linalg.norm(target_axis)
         self.position_task.set_target(mink.SE3.from_translation(target_pos))
         self.axis_task.set_target(target_axis)
-        reach = np.linalg.norm(target_pos - SHOULDER)
+        reach = np.linalg.norm(target_pos - self.twin.shoulder_pos)
         if reach > self.reach_m:
             return IKResult(False, HOME.copy(), "out_of_reach", np.inf, np.inf, 0, 0,
                             detail=f"magnet centre {reach * 1e3:.0f} mm from the shoulder, reach {self.reach_m * 1e3:.0f} mm")

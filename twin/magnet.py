@@ -42,9 +42,18 @@ def radial_hole_volume(hole_radius: float, magnet_radius: float) -> float:
     return value
 
 
+MAX_SIZE_M = 0.5  # no part of a tool the Ned2 can carry is larger
+
+
 def _require_positive(part: str, name: str, value: float) -> None:
-    """MagnetSpecError unless value > 0; lengths are named and shown in mm, the unit of the tool files."""
+    """MagnetSpecError unless value > 0 (and, for a length, at most MAX_SIZE_M); lengths are named and shown in mm,
+    the unit of the tool files."""
     if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
+        if name.endswith("_m") and value > MAX_SIZE_M:
+            raise MagnetSpecError(f"{part} {name[:-2].replace('_', ' ')} of {value * 1e3:g} mm is larger than any "
+                                  f"tool the Ned2 can carry (at most {MAX_SIZE_M * 1e3:g} mm)")
+        if name == "density_kg_m3" and value > 25_000:
+            raise MagnetSpecError(f"{part} density {value:g} kg/m^3 is denser than any material (at most 25000)")
         return
     if name.endswith("_m"):
         shown = f"{value * 1e3:g} mm" if isinstance(value, (int, float)) else repr(value)
@@ -87,6 +96,8 @@ class MagnetSpec:
             raise MagnetSpecError(f"unknown magnet grade {grade!r}; known grades: {', '.join(GRADES_T)} "
                                   f"(or give a polarization in tesla)")
         return cls(polarization_T=GRADES_T[key], grade=key, **kw)
+
+    shape = "cylinder"
 
     @property
     def radius_m(self) -> float:
@@ -186,6 +197,11 @@ class ToolSpec:
     def moment_Am2(self) -> float:
         return self.count * self.magnet.moment_Am2
 
+    @property
+    def polarization_direction(self) -> np.ndarray:
+        """Unit vector of the magnetisation in the tool_link (= magnet) frame."""
+        return np.array([float(self.sign), 0.0, 0.0])
+
     def moment_vector(self) -> np.ndarray:
         """Dipole moment in the magnet frame (A m^2)."""
-        return np.array([self.sign * self.moment_Am2, 0.0, 0.0])
+        return self.moment_Am2 * self.polarization_direction

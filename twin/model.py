@@ -9,6 +9,7 @@ compiled-model path MuJoCo itself maintains, with no string editing and no secon
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import mujoco
@@ -17,11 +18,10 @@ import numpy as np
 from twin.assets import asset, scene_path
 from twin.errors import AssetError
 from twin.magnet import ToolSpec
+from twin.ned2 import JOINTS, ROBOT_BODIES
 from twin.rotations import wxyz_from_matrix
 from twin.setup import Setup
 
-ROBOT_BODIES = ("base_link", "shoulder_link", "arm_link", "elbow_link", "forearm_link", "wrist_link", "hand_link")
-JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
 TOOL_PREFIX = "tool/"
 MAGNET_SITE = TOOL_PREFIX + "magnet"
 TOOL_BODY = TOOL_PREFIX + "magnet_tool"
@@ -92,18 +92,82 @@ class Assembly:
     scene_geoms: np.ndarray  # everything else: the table and the setup
 
 
+@contextmanager
+def _mujoco_warnings(where):
+    """MuJoCo's warnings while loading a model become an AssetError (instead of a line printed by the C library
+    that nobody reads, e.g. "XML contains a 'NaN'"); the previous handler is restored."""
+    messages: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    if messages:
+        raise AssetError(f"scene {where}: MuJoCo warns: {messages[0].strip()}")
+
+
+def _load_scene(path) -> mujoco.MjSpec:
+    try:
+        with _mujoco_warnings(path):
+            return mujoco.MjSpec.from_file(str(path))
+    except ValueError as err:  # MuJoCo's parse and include errors
+        raise AssetError(f"scene {path} is not a valid MuJoCo model: {str(err).splitlines()[0]}") from None
+
+
+def _compile(spec: mujoco.MjSpec, setup: Setup) -> mujoco.MjModel:
+    try:
+        with _mujoco_warnings(setup.scene):
+            return spec.compile()
+    except ValueError as err:
+        raise AssetError(f"scene {setup.scene} does not compile: {str(err).splitlines()[0]}") from None
+
+
+def check_finite(model: mujoco.MjModel, where) -> None:
+    """AssetError naming the first geom, body or mesh with a non-finite or degenerate number: MuJoCo only warns,
+    and a NaN pose makes every collision check report nothing."""
+    for name, values, kind in (("body_pos", model.body_pos, mujoco.mjtObj.mjOBJ_BODY),
+                               ("body_quat", model.body_quat, mujoco.mjtObj.mjOBJ_BODY),
+                               ("geom_pos", model.geom_pos, mujoco.mjtObj.mjOBJ_GEOM),
+                               ("geom_quat", model.geom_quat, mujoco.mjtObj.mjOBJ_GEOM),
+                               ("geom_size", model.geom_size, mujoco.mjtObj.mjOBJ_GEOM),
+                               ("site_pos", model.site_pos, mujoco.mjtObj.mjOBJ_SITE)):
+        bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+        if len(bad):
+            label = mujoco.mj_id2name(model, kind, int(bad[0])) or f"#{bad[0]}"
+            raise AssetError(f"scene {where}: {name.split('_')[0]} {label!r} has a non-finite {name.split('_')[1]}")
+    if model.nmesh and not np.all(np.isfinite(model.mesh_vert)):
+        raise AssetError(f"scene {where}: a mesh has non-finite vertices")
+    for m in range(model.nmesh):
+        verts = model.mesh_vert[model.mesh_vertadr[m]:model.mesh_vertadr[m] + model.mesh_vertnum[m]]
+        if len(verts) < 4 or np.linalg.matrix_rank(verts - verts.mean(0), tol=1e-9) < 3:
+            label = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MESH, m) or f"#{m}"
+            raise AssetError(f"scene {where}: mesh {label!r} is degenerate (flat or fewer than 4 distinct vertices)")
+
+
+def _place_base(spec: mujoco.MjSpec, setup: Setup) -> None:
+    if setup.base.is_origin:
+        return
+    base = spec.body("base_link")
+    base.pos = [setup.base.xy_m[0], setup.base.xy_m[1], 0.0]
+    half = setup.base.yaw_rad / 2
+    base.quat = [np.cos(half), 0.0, 0.0, np.sin(half)]
+
+
 def build_model(setup: Setup | None = None) -> Assembly:
     setup = setup or Setup()
-    spec = mujoco.MjSpec.from_file(str(scene_path(setup.scene)))
+    spec = _load_scene(scene_path(setup.scene))
     tool_link = spec.site(TOOL_SITE)
     if tool_link is None:
         raise AssetError(f"scene {setup.scene} does not include the Ned2 (no site {TOOL_SITE!r})")
     tool = tool_spec(setup.tool)
     tool_link.attach_body(tool.body("magnet_tool"), TOOL_PREFIX, "")
     _place_sensor(spec, setup)
+    _place_base(spec, setup)
     if spec.site(SENSOR_SITE) is None:
         raise AssetError(f"scene {setup.scene} has no site named {SENSOR_SITE!r}")
-    model = spec.compile()
+    model = _compile(spec, setup)
+    check_finite(model, setup.scene)
 
     robot_bodies = {model.body(name).id for name in ROBOT_BODIES}
     tool_body = model.body(TOOL_BODY).id

@@ -20,11 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.collision import CollisionChecker, CollisionReport
+from twin.ned2 import ACCELERATION_LIMITS, DENSE_STEP_RAD, VELOCITY_LIMITS
 
-VELOCITY_LIMITS = np.array([1.57, 1.047, 1.57, 3.14, 3.14, 3.14])  # rad/s, MoveIt joint_limits.yaml, real robot
-ACCELERATION_LIMITS = np.array([2.0, 0.8, 2.0, 3.0, 3.0, 3.0])  # rad/s^2
 PLANNERS = ("RRTConnect", "LBKPIECE1")
-MAX_STEP_RAD = 0.01
 
 
 @dataclass
@@ -37,7 +35,7 @@ class PlanResult:
     attempts: int = 0
 
 
-def densify(path: np.ndarray, max_step_rad: float = MAX_STEP_RAD) -> np.ndarray:
+def densify(path: np.ndarray, max_step_rad: float = DENSE_STEP_RAD) -> np.ndarray:
     """The polyline through ``path`` with no joint moving more than ``max_step_rad`` between samples."""
     path = np.atleast_2d(path)
     out = [path[:1]]
@@ -48,7 +46,7 @@ def densify(path: np.ndarray, max_step_rad: float = MAX_STEP_RAD) -> np.ndarray:
     return np.vstack(out)
 
 
-def first_collision(checker: CollisionChecker, path: np.ndarray, max_step_rad: float = MAX_STEP_RAD):
+def first_collision(checker: CollisionChecker, path: np.ndarray, max_step_rad: float = DENSE_STEP_RAD):
     """Index into the densified path and report of its first colliding sample, or None if all are free."""
     dense = densify(path, max_step_rad)
     for i, q in enumerate(dense):

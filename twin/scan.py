@@ -10,6 +10,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from twin.errors import ConfigError
+from twin.hall_model import HallModel
 from twin.ik import PoseIK
 from twin.rotations import angle_between, frames_with_x
 from twin.targets import ALPHA_RANGES, DistanceRange, PoseTarget, distance_for_field
@@ -25,8 +26,7 @@ class ErrorModel:
     position_sigma_m: float = 0.5e-3  # per axis, of the magnet centre
     angle_sigma_rad: float = math.radians(0.1)  # tilt of the magnet axis
     polarization_tolerance: float = 0.02  # the magnet's J is off by a uniform draw in +-this (one per run)
-    hall_noise_T: float = 0.1e-3  # RMS per axis
-    hall_lsb_T: float = 0.13e-3  # quantisation step (full range)
+    hall: HallModel = HallModel()  # noise and quantisation of the one reading per point
     seed: int = 0
 
 
@@ -171,9 +171,7 @@ class Perturber:
 
     def readings(self, B: np.ndarray) -> np.ndarray:
         """Hall readings of true fields B (N,3): noise, then quantisation to the LSB."""
-        m = self.model
-        noisy = B + self.rng.normal(0, m.hall_noise_T, B.shape)
-        return np.round(noisy / m.hall_lsb_T) * m.hall_lsb_T if m.hall_lsb_T > 0 else noisy
+        return self.model.hall.reading(B, 1, self.rng)
 
 
 def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | None = None,

@@ -21,25 +21,18 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.assets import asset
+from twin.assets import asset, builtin_scenes, magtwin_home, user_scenes_dir
 from twin.errors import MagtwinError
 from twin.io import atomic_write_text
 from twin.rotations import rpy_to_matrix
 
 COACD_DEFAULTS = {"threshold": 0.05, "seed": 0, "max_convex_hull": -1, "preprocess_resolution": 50}
 TABLE = {"size": (0.45, 0.45, 0.01), "pos": (0.15, 0.0, -0.01)}  # optical table top, surface at z = 0
+GENERATED_MARK = "(generated; edit the generator, not this file)"  # how a scene magtwin wrote is recognised
 
 
 class SceneError(MagtwinError):
     """A scene or mesh cannot be used."""
-
-
-def magtwin_home() -> Path:
-    return Path(os.environ.get("MAGTWIN_HOME", Path.home() / ".local" / "share" / "magtwin"))
-
-
-def user_scenes_dir() -> Path:
-    return magtwin_home() / "scenes"
 
 
 def decompose(vertices: np.ndarray, faces: np.ndarray, **params) -> list[np.ndarray]:
@@ -76,7 +69,7 @@ def write_scene(path: Path | str, scene: SceneSpec) -> Path:
     except ValueError:
         include = str(robot)
     root = ET.Element("mujoco", model=scene.name)
-    root.append(ET.Comment(f" {scene.description} (generated; edit the generator, not this file) "))
+    root.append(ET.Comment(f" {scene.description} {GENERATED_MARK} "))
     ET.SubElement(root, "include", file=include)
     assets = ET.SubElement(root, "asset")
     world = ET.SubElement(root, "worldbody")
@@ -127,6 +120,8 @@ def _load_mesh(mesh_path: Path):
         raise SceneError(f"mesh file {mesh_path.name} cannot be read: {err}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise SceneError(f"mesh file {mesh_path.name} holds no triangles")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise SceneError(f"mesh file {mesh_path.name} has non-finite vertex coordinates")
     return mesh
 
 
@@ -138,8 +133,7 @@ def import_scene(mesh_path: Path | str, name: str, units: str, pose_xyz_rpy, sam
     mesh_path = Path(mesh_path)
     if units not in UNITS:
         raise SceneError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
-    if not name or not all(c.isalnum() or c in "-_" for c in name):
-        raise SceneError(f"scene name must be letters, digits, '-' or '_', got {name!r}")
+    _check_name(name, out_dir or user_scenes_dir())
     scale = UNITS[units]
     mesh = _load_mesh(mesh_path)
     notes = []
@@ -159,22 +153,87 @@ def import_scene(mesh_path: Path | str, name: str, units: str, pose_xyz_rpy, sam
     R = rpy_to_matrix(np.radians(pose[3:]))
     vertices = (np.asarray(mesh.vertices) * scale) @ R.T + pose[:3] * scale
 
+    if sample[2] <= 0:
+        raise SceneError(f"the sample point must be above the table (z > 0), got z = {sample[2] * 1e3:.1f} mm")
+    parts, hit = _parts(mesh_path, vertices, np.asarray(mesh.faces), units, pose, coacd_params)
+    parts, dropped = _usable_parts(parts)
+    if dropped:
+        notes.append(f"{dropped} degenerate (flat) parts of the decomposition were left out")
+    if not parts:
+        raise SceneError(f"{mesh_path.name} decomposes into no solid part (is it a flat or open surface?)")
+    inside = [k for k, p in enumerate(parts) if _inside_hull(p, sample)]
+    if inside:
+        raise SceneError(f"the sample point is inside the imported setup (part {inside[0]}): give --sample where "
+                         f"the sensor really is, in the same units and frame as the mesh")
+    spec = SceneSpec(name, f"imported from {mesh_path.name} ({units}), {len(parts)} coacd parts", tuple(sample),
+                     {"import": parts})
+    path = _write_checked(out_dir or user_scenes_dir(), name, spec)
+    return ImportResult(path, len(parts), hit, tuple(notes))
+
+
+def _check_name(name: str, out_dir: Path) -> None:
+    if not name or len(name) > 64 or not all(c.isalnum() or c in "-_" for c in name):
+        raise SceneError(f"scene name must be 1-64 letters, digits, '-' or '_', got {name!r}")
+    if name in builtin_scenes():
+        raise SceneError(f"{name!r} is a built-in scene: give your scene another name")
+    existing = out_dir / f"{name}.xml"
+    if existing.exists():
+        try:
+            ours = GENERATED_MARK in existing.read_text(encoding="utf-8", errors="replace")[:2000]
+        except OSError:
+            ours = False
+        if not ours:
+            raise SceneError(f"{existing} exists and magtwin did not write it: not replacing it (choose another name)")
+
+
+def _parts(mesh_path: Path, vertices, faces, units, pose, coacd_params) -> tuple[list[np.ndarray], bool]:
+    """The convex parts, from the cache (keyed by the mesh's hash and every parameter) or from coacd."""
     params = {**COACD_DEFAULTS, **coacd_params}
     key = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
     key = hashlib.sha256((key + json.dumps([units, pose.tolist(), params], sort_keys=True)).encode()).hexdigest()
     cache = magtwin_home() / "cache" / f"{key}.npz"
-    hit = cache.is_file()
-    if hit:
+    try:
         with np.load(cache) as data:
-            parts = [data[k] for k in sorted(data.files, key=lambda s: int(s[1:]))]
-    else:
-        parts = decompose(vertices, np.asarray(mesh.faces), **params)
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache.with_name(f".{cache.name}.tmp.npz")
-        np.savez(tmp, **{f"p{i}": p for i, p in enumerate(parts)})
-        tmp.replace(cache)
-    out_dir = out_dir or user_scenes_dir()
-    spec = SceneSpec(name, f"imported from {mesh_path.name} ({units}), {len(parts)} coacd parts", tuple(sample),
-                     {"import": parts})
-    path = write_scene(out_dir / f"{name}.xml", spec)
-    return ImportResult(path, len(parts), hit, tuple(notes))
+            return [data[k] for k in sorted(data.files, key=lambda s: int(s[1:]))], True
+    except (OSError, ValueError, KeyError):  # no cache entry, or a damaged one: decompose again
+        pass
+    parts = decompose(vertices, faces, **params)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cache.with_name(f".{cache.name}.tmp.npz")
+    np.savez(tmp, **{f"p{i}": p for i, p in enumerate(parts)})
+    tmp.replace(cache)
+    return parts, False
+
+
+def _usable_parts(parts) -> tuple[list[np.ndarray], int]:
+    """Parts that are solids (at least 4 vertices not in one plane); MuJoCo cannot build a hull of the others."""
+    keep = [p for p in parts if len(p) >= 4 and np.all(np.isfinite(p))
+            and np.linalg.matrix_rank(p - p.mean(0), tol=1e-7) == 3]
+    return keep, len(parts) - len(keep)
+
+
+def _inside_hull(vertices: np.ndarray, point: np.ndarray, depth: float = 1e-3) -> bool:
+    from scipy.spatial import ConvexHull
+
+    eq = ConvexHull(vertices).equations
+    return bool(np.all(eq[:, :3] @ point + eq[:, 3] < -depth))
+
+
+def _write_checked(out_dir: Path, name: str, spec: SceneSpec) -> Path:
+    """Write the scene beside its final place, load it with the robot, and only then put it in place: a scene
+    that does not load never replaces a working one."""
+    from twin.errors import MagtwinError
+    from twin.model import build_model
+    from twin.setup import Setup
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    trial = write_scene(out_dir / f".{name}.check.xml", spec)
+    try:
+        build_model(Setup(scene=str(trial)))
+    except MagtwinError as err:
+        trial.unlink(missing_ok=True)
+        raise SceneError(f"the imported scene does not load: {err}") from None
+    final = out_dir / f"{name}.xml"
+    write_scene(final, spec)
+    trial.unlink(missing_ok=True)
+    return final

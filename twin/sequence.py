@@ -5,14 +5,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.ik import HOME, PoseIK
-from twin.planning import ACCELERATION_LIMITS, VELOCITY_LIMITS, densify, plan_path, time_parameterize
-
-# No joint moves more than this between two via-points of a plan. Each via-point is one command to the arm,
-# and the arm's own controller interpolates a command as it likes (MoveIt on the Ned2): short commands keep
-# the executed path next to the polyline the twin validated. The bridge's safety gate refuses longer steps.
-PLAN_STEP_RAD = 0.25
-from twin.plans import Plan, setup_fingerprint
+from twin.ik import PoseIK
+from twin.ned2 import ACCELERATION_LIMITS, HOME, PLAN_STEP_RAD, VELOCITY_LIMITS
+from twin.planning import densify, plan_path, time_parameterize
+from twin.plans import Plan, Segment, Waypoint, setup_fingerprint
 
 
 @dataclass
@@ -46,8 +42,7 @@ def plan_sequence(twin, stops, *, planner: str = "RRTConnect", timeout_s: float 
     plan = Plan(setup=setup_fingerprint(twin, calibration),
                 limits={"velocity_rad_s": VELOCITY_LIMITS.tolist(), "acceleration_rad_s2": ACCELERATION_LIMITS.tolist()})
     q_home = np.asarray(q_home, float)
-    plan.waypoints.append({"index": 0, "label": "home", "q_rad": q_home.tolist(), "t_s": 0.0, "target": None,
-                           "B_pred_mT": (twin.state(q_home).B_sensor * 1e3).round(6).tolist()})
+    plan.waypoints.append(Waypoint(0, "home", q_home, 0.0, twin.state(q_home).B_sensor))
     q_prev, t_prev = q_home, 0.0
     for k, stop in enumerate(stops):
         if stop.q is None:
@@ -58,16 +53,12 @@ def plan_sequence(twin, stops, *, planner: str = "RRTConnect", timeout_s: float 
             plan.skipped.append({"label": stop.label, "reason": f"motion: {result.reason}"})
             continue
         path = densify(result.path, PLAN_STEP_RAD)
-        trajectory = time_parameterize(path)
+        times = t_prev + time_parameterize(path).times
         index = len(plan.waypoints)
-        times = (t_prev + trajectory.times).round(6)
-        plan.segments.append({"from": index - 1, "to": index, "q_rad": path.round(9).tolist(),
-                              "t_s": times.tolist()})
+        plan.segments.append(Segment(index - 1, index, path, times))
         t_prev = float(times[-1])
         q = np.asarray(stop.q, float)
-        plan.waypoints.append({"index": index, "label": stop.label, "q_rad": q.round(9).tolist(), "t_s": t_prev,
-                               "target": stop.target,
-                               "B_pred_mT": (twin.state(q).B_sensor * 1e3).round(6).tolist()})
+        plan.waypoints.append(Waypoint(index, stop.label, q, t_prev, twin.state(q).B_sensor, stop.target))
         q_prev = q
         if progress:
             progress(k + 1, len(stops))

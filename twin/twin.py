@@ -12,10 +12,9 @@ import numpy as np
 
 from twin.errors import ConfigError
 from twin.field import FieldModel, ToolField
-from twin.model import JOINTS, Assembly, build_model
+from twin.model import Assembly, build_model
+from twin.ned2 import JOINTS, PLANNING_LIMIT_MARGIN_RAD
 from twin.setup import Setup
-
-PLANNING_LIMIT_MARGIN_RAD = 0.012  # IK and plans stay this far from the joint limits (the safety gate: 0.01)
 
 
 @dataclass(frozen=True)
@@ -55,6 +54,22 @@ class Twin:
         # The sensor sits on a static body, so its pose does not depend on q.
         self.sensor_pos = self.data.site_xpos[sid].copy()
         self.sensor_rot = self.data.site_xmat[sid].reshape(3, 3).copy()
+        # The joint-2 anchor (the shoulder) does not move with q either: reach is measured from it.
+        self.shoulder_pos = self.data.xanchor[self.model.joint("joint_2").id].copy()
+        self._check_sensor_is_free()
+
+    def _check_sensor_is_free(self) -> None:
+        """ConfigError when the sensor point is inside an obstacle of the scene (a typo in --sensor-mm, or a
+        scene whose sample point is off): no field there can be reached, and every pose would be 'colliding'."""
+        from twin.scene_checks import geoms_containing
+
+        static = [g for g in self.assembly.robot_geoms if self.model.body_dofnum[self.model.geom_bodyid[g]] == 0
+                  and self.model.body_parentid[self.model.geom_bodyid[g]] == 0]  # the robot's base
+        inside = geoms_containing(self.model, self.data, [*self.assembly.scene_geoms, *static], self.sensor_pos)
+        if inside:
+            where = ", ".join(f"{v * 1e3:.1f}" for v in self.sensor_pos)
+            raise ConfigError(f"the sensor at ({where}) mm is inside {inside[0]} (an obstacle or the robot's base): move it (--sensor-mm) "
+                              f"or check the scene's sensor site")
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -83,7 +98,8 @@ class Twin:
             idx = np.argwhere(bad)[0]
             j = idx[-1]
             value = q[tuple(idx)]
-            raise ConfigError(f"{JOINTS[j]} = {np.degrees(value):.2f} deg is outside its range "
+            shown = f"{np.degrees(value):.2f} deg" if abs(value) < 1e6 else f"{value:.3g} rad"
+            raise ConfigError(f"{JOINTS[j]} = {shown} is outside its range "
                               f"[{np.degrees(lo[j]):.2f}, {np.degrees(hi[j]):.2f}] deg")
         return q
 

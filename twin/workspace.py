@@ -19,7 +19,7 @@ import numpy as np
 
 from twin.collision import CollisionChecker
 from twin.errors import ConfigError
-from twin.ik import SHOULDER, PoseIK
+from twin.ik import PoseIK
 from twin.twin import Twin
 
 
@@ -64,6 +64,8 @@ def reachable_volume(twin: Twin, distance_m: float, *, voxel_m: float = 0.05, n_
     _, _, magnet_pos, magnet_rot = twin.magnet_poses(Q)
     tcp = magnet_pos + distance_m * magnet_rot[:, :, 0]
     tcp = tcp[tcp[:, 2] > 0]
+    if len(tcp) == 0:  # every sample collided or put the TCP under the table
+        return ReachableVolume(np.zeros(3), voxel_m, np.zeros((1, 1, 1), int), n_samples, len(Q))
     origin = np.floor(tcp.min(0) / voxel_m) * voxel_m
     idx = np.floor((tcp - origin) / voxel_m).astype(int)
     shape = tuple(idx.max(0) + 1)
@@ -89,13 +91,42 @@ def dexterity_slice(twin: Twin, distance_m: float, z_m: float, *, spacing_m: flo
     directions = fibonacci_sphere(n_directions)
     bound = ik.reach_m + distance_m  # no TCP beyond this from the shoulder
     half = np.floor(bound / spacing_m) * spacing_m
-    x = np.arange(-half, half + 1e-9, spacing_m)
-    y = x.copy()
+    x = twin.shoulder_pos[0] + np.arange(-half, half + 1e-9, spacing_m)
+    y = twin.shoulder_pos[1] + np.arange(-half, half + 1e-9, spacing_m)
     dex = np.full((len(x), len(y)), np.nan)
     cells = [(i, j) for i in range(len(x)) for j in range(len(y))
-             if np.linalg.norm([x[i], y[j], z_m] - SHOULDER) <= bound]
+             if np.linalg.norm([x[i], y[j], z_m] - twin.shoulder_pos) <= bound]
     for k, (i, j) in enumerate(cells):
         dex[i, j] = dexterity_at(ik, (x[i], y[j], z_m), distance_m, directions)
         if progress:
             progress(k + 1, len(cells))
     return DexteritySlice(x, y, z_m, dex)
+
+
+def workspace_summary(twin: Twin, *, field_T=None, distance_m=None, voxel_m=0.05, n_samples=100_000, slice_z_m=None,
+                      spacing_m=0.15, n_directions=26, seed=0):
+    """The workspace command's numbers: (summary dict, ReachableVolume, DexteritySlice)."""
+    from twin.scan import distance_limits
+    from twin.targets import distance_for_field
+
+    limits = distance_limits(twin)
+    if distance_m is not None:
+        if not (limits.min_m <= distance_m <= limits.max_m):
+            raise ConfigError(f"distance {distance_m * 1e3:g} mm is outside {limits.min_m * 1e3:.1f}-"
+                              f"{limits.max_m * 1e3:.0f} mm")
+        r = distance_m
+    else:
+        r = distance_for_field(twin.field, field_T, limits)
+    volume = reachable_volume(twin, r, voxel_m=voxel_m, n_samples=n_samples, seed=seed)
+    ik = PoseIK(twin, random_seeds=0, max_iterations=40)
+    z = slice_z_m if slice_z_m is not None else float(twin.sensor_pos[2])
+    dex = dexterity_slice(twin, r, z, spacing_m=spacing_m, n_directions=n_directions, ik=ik)
+    at_sensor = dexterity_at(ik, twin.sensor_pos, r, fibonacci_sphere(n_directions))
+    evaluated = dex.dexterity[~np.isnan(dex.dexterity)]
+    summary = {"volume_m3": volume.volume_m3, "voxel_mm": voxel_m * 1e3, "n_samples": volume.n_samples,
+               "n_free_samples": volume.n_free, "distance_mm": r * 1e3, "n_directions": n_directions,
+               "dexterity_at_sensor": at_sensor, "slice_z_mm": z * 1e3,
+               "slice_dexterity_mean": float(evaluated.mean()) if len(evaluated) else None,
+               "slice_dexterity_max": float(evaluated.max()) if len(evaluated) else None,
+               "slice_points": int(len(evaluated))}
+    return summary, volume, dex

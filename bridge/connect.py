@@ -1,0 +1,107 @@
+"""Opening the hardware: a robot link from ``"sim"`` or ``"HOST[:PORT]"``, a Hall sensor from ``"sim"`` or a
+serial device. What a user calls (``magtwin.connect_robot``, ``magtwin.connect_hall``) and what the commands
+use, so every caller gets the same checks."""
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+
+from bridge.hall import HallReading, HallSensor
+from twin.errors import ConfigError
+from twin.hall_model import HallModel
+
+DEFAULT_PORTS = {"pyniryo": 40001, "pyniryo2": 9090}
+CLIENTS = tuple(DEFAULT_PORTS)
+
+
+def host_port(spec: str, default_port: int) -> tuple[str, int]:
+    """(host, port) from ``HOST[:PORT]``, the port in 1..65535."""
+    host, sep, port = spec.rpartition(":")
+    if not sep:
+        host, port = spec, ""
+    if not host or any(c.isspace() for c in host):
+        raise ConfigError(f"{spec!r} is not HOST[:PORT]")
+    try:
+        value = int(port) if port else default_port
+    except ValueError:
+        raise ConfigError(f"{spec!r} is not HOST[:PORT]: the port must be a whole number") from None
+    if not 1 <= value <= 65535:
+        raise ConfigError(f"{spec!r}: port {value} is outside 1..65535")
+    return host, value
+
+
+def connect_robot(spec: str = "sim", client: str = "pyniryo", setup=None, *, connect: bool = True):
+    """A ``RobotLink``: ``"sim"`` (the twin stepped as physics, for ``setup``) or a Ned2 (or its emulator) at
+    ``HOST[:PORT]`` through ``client`` (``"pyniryo"``, port 40001 by default, or ``"pyniryo2"``, 9090).
+    Connected unless ``connect=False``.
+
+    Examples
+    --------
+    >>> robot = connect_robot("sim")
+    >>> robot.joints().shape
+    (6,)
+    """
+    if client not in CLIENTS:
+        raise ConfigError(f"client must be one of {', '.join(CLIENTS)}, got {client!r}")
+    if spec == "sim":
+        from bridge.sim_robot import SimRobot
+
+        robot = SimRobot(setup)
+    else:
+        host, port = host_port(spec, DEFAULT_PORTS[client])
+        if client == "pyniryo2":
+            from bridge.pyniryo2_link import PyNiryo2Link
+
+            robot = PyNiryo2Link(host, port)
+        else:
+            from bridge.pyniryo_link import PyNiryoLink
+
+            robot = PyNiryoLink(host, port)
+    if connect:
+        robot.connect()
+    return robot
+
+
+def connect_hall(spec: str, twin, robot, model: HallModel = HallModel(), seed: int = 0) -> HallSensor:
+    """A ``HallSensor``: ``"sim"`` (the twin's field for the robot's joints through the Hall model) or the 2GO kit
+    on serial device ``spec``. With a calibration that fitted a gain matrix (``twin.setup.hall_gain``), readings
+    are corrected by it before anyone sees them."""
+    if spec == "sim":
+        from bridge.hall import SimHall
+
+        hall = SimHall(twin, robot, model, seed=seed)
+    else:
+        from bridge.hall import SerialHall
+
+        path = Path(spec)
+        if not path.exists():
+            raise ConfigError(f"Hall device {spec} does not exist (give sim or a serial device, e.g. /dev/ttyACM0)")
+        if not stat.S_ISCHR(os.stat(path).st_mode):
+            raise ConfigError(f"Hall device {spec} is not a serial device (a character device such as /dev/ttyACM0)")
+        hall = SerialHall(spec)
+    gain = twin.setup.hall_gain
+    if gain is not None and not np.allclose(gain, np.eye(3)):
+        offset = twin.sensor_rot.T @ twin.field.background_T
+        hall = CalibratedHall(hall, np.asarray(gain, float), offset)
+    return hall
+
+
+class CalibratedHall(HallSensor):
+    """Readings corrected by a fitted gain matrix K (sensor frame): the calibration model is b = K B + o, so
+    what the twin predicts (B + o, the offset being in its background) is K^-1 (b - o) + o."""
+
+    def __init__(self, inner: HallSensor, gain: np.ndarray, offset_T: np.ndarray):
+        self.inner, self.offset_T = inner, np.asarray(offset_T, float)
+        self.inverse = np.linalg.inv(np.asarray(gain, float))
+
+    def read(self, n: int = 8) -> HallReading:
+        r = self.inner.read(n)
+        B = self.inverse @ (r.B_T - self.offset_T) + self.offset_T
+        std = np.sqrt(np.diag(self.inverse @ np.diag(r.std_T**2) @ self.inverse.T))
+        return HallReading(B, std, r.n, r.saturated, r.garbage_lines)
+
+    def close(self) -> None:
+        self.inner.close()

@@ -1,0 +1,96 @@
+"""The calibration commands: odmr simulate|fit, nv fit, calibrate fit|plan."""
+from __future__ import annotations
+
+from magtwin.cli.options import FINITE, SEED, Parser, add_json, add_setup_options, number, setup_from_args
+from magtwin.cli.output import emit
+
+
+def add_commands(sub) -> None:
+    odmr = sub.add_parser("odmr", help="ODMR spectra: simulate, fit").add_subparsers(
+        dest="odmr_command", required=True, parser_class=Parser)
+    p = odmr.add_parser("simulate", help="simulate an NV ODMR spectrum (two Lorentzian dips, shot noise)")
+    p.add_argument("--B-nv-mT", nargs=3, type=number(-100, 100), required=True, metavar=("BX", "BY", "BZ"),
+                   help="field in the NV frame (z = NV axis), mT")
+    _nv_constants(p)
+    p.add_argument("--freq-MHz", nargs=3, type=FINITE, default=(2600.0, 3150.0, 0.5), metavar=("START", "STOP", "STEP"))
+    p.add_argument("--fwhm-MHz", type=number(0, 1000, open_lo=True), default=6.0)
+    p.add_argument("--contrast", type=number(0, 1, open_lo=True), default=0.25, help="contrast at zero transverse field")
+    p.add_argument("--counts", type=number(1, 1e12), default=2e4, help="photons per frequency point (shot noise)")
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--out", required=True, metavar="SPECTRUM.csv")
+    add_json(p)
+    p.set_defaults(func=cmd_odmr_simulate)
+
+    p = odmr.add_parser("fit", help="fit the two lines of a spectrum (CSV freq_MHz,signal)")
+    p.add_argument("spectrum")
+    _nv_constants(p)
+    add_json(p)
+    p.set_defaults(func=cmd_odmr_fit)
+
+    nv = sub.add_parser("nv", help="NV orientation").add_subparsers(dest="nv_command", required=True, parser_class=Parser)
+    p = nv.add_parser("fit", help="fit the NV axis from lines at known fields (CSV bx_mT,by_mT,bz_mT,nu1_MHz,nu2_MHz)")
+    p.add_argument("points")
+    _nv_constants(p)
+    p.add_argument("--method", choices=["lines", "paper"], default="lines",
+                   help="lines: both lines, exact; paper: |B|-normalised splitting with a free B")
+    p.add_argument("--angle", choices=["exact", "paper"], default="exact",
+                   help="angle between field and axis: exact, or the paper's arccos|cos dAz cos dAy|")
+    add_json(p)
+    p.set_defaults(func=cmd_nv_fit)
+
+    cal = sub.add_parser("calibrate", help="Hall calibration of the twin").add_subparsers(
+        dest="calibrate_command", required=True, parser_class=Parser)
+    p = cal.add_parser("fit", help="fit sensor pose, polarization and Hall offset")
+    add_setup_options(p)
+    p.add_argument("data", help="CSV q1..q6 (rad), bx_mT, by_mT, bz_mT (sensor frame)")
+    p.add_argument("--gain", action="store_true", help="also fit a 3x3 gain/cross-axis matrix (applied to readings)")
+    p.add_argument("--out", required=True, metavar="CAL.toml")
+    add_json(p)
+    p.set_defaults(func=cmd_calibrate_fit)
+
+    p = cal.add_parser("plan", help="a collision-free trajectory that identifies the calibration")
+    add_setup_options(p)
+    p.add_argument("--noise-mT", type=number(0, 5, open_lo=True), default=0.1, help="Hall noise RMS (default 0.1)")
+    p.add_argument("--out", metavar="PLAN.json")
+    add_json(p)
+    p.set_defaults(func=cmd_calibrate_plan)
+
+
+def _nv_constants(p) -> None:
+    p.add_argument("--D-GHz", type=number(2.0, 3.5), default=2.870, help="zero-field splitting (default 2.870)")
+    p.add_argument("--Pi-MHz", type=number(0, 100), default=0.0, help="strain splitting Pi (default 0)")
+    p.add_argument("--gamma-GHz-per-T", type=number(20, 35), default=28.03)
+
+
+def _constants(args) -> dict:
+    return {"D_Hz": args.D_GHz * 1e9, "Pi_Hz": args.Pi_MHz * 1e6, "gamma": args.gamma_GHz_per_T * 1e9}
+
+
+def _jobs():
+    from magtwin.jobs import calibration_jobs
+
+    return calibration_jobs
+
+
+def cmd_odmr_simulate(args) -> int:
+    start, stop, step = args.freq_MHz
+    return emit(args, _jobs().odmr_simulate([b * 1e-3 for b in args.B_nv_mT], out=args.out,
+                                            freq_Hz=(start * 1e6, stop * 1e6, step * 1e6), fwhm_Hz=args.fwhm_MHz * 1e6,
+                                            contrast=args.contrast, counts=args.counts, seed=args.seed,
+                                            **_constants(args)))
+
+
+def cmd_odmr_fit(args) -> int:
+    return emit(args, _jobs().odmr_fit(args.spectrum, **_constants(args)))
+
+
+def cmd_nv_fit(args) -> int:
+    return emit(args, _jobs().nv_fit(args.points, method=args.method, angle=args.angle, **_constants(args)))
+
+
+def cmd_calibrate_fit(args) -> int:
+    return emit(args, _jobs().calibrate_fit(setup_from_args(args), args.data, out=args.out, with_gain=args.gain))
+
+
+def cmd_calibrate_plan(args) -> int:
+    return emit(args, _jobs().calibrate_plan(setup_from_args(args), noise_T=args.noise_mT * 1e-3, out=args.out))

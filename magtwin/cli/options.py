@@ -1,0 +1,125 @@
+"""The options the commands share, and the number types that check every value at the command line: a value
+outside its range is one line naming the option and what is allowed, before anything runs."""
+from __future__ import annotations
+
+import argparse
+import math
+
+EXIT_USAGE = 2
+MAX_GRID_TARGETS = 20_000  # a 1-degree whole sphere is 65 000: beyond any sensible request at the CLI
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with errors as one line (not usage + message), exit status 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, open_lo: bool = False,
+           what: str = "a number"):
+    """An argparse type: a finite number (a whole number with ``integer``) within [lo, hi] (lo excluded with
+    ``open_lo``)."""
+
+    def parse(text: str):
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if integer else what}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        below = lo is not None and (value <= lo if open_lo else value < lo)
+        if below or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"{text} is outside {_range(lo, hi, open_lo)}")
+        return value
+
+    parse.__name__ = "integer" if integer else "number"
+    return parse
+
+
+def _range(lo, hi, open_lo) -> str:
+    if lo is not None and hi is not None:
+        return f"{'(' if open_lo else '['}{lo:g}, {hi:g}]"
+    if lo is not None:
+        return f"{'> ' if open_lo else '>= '}{lo:g}"
+    return f"<= {hi:g}"
+
+
+FINITE = number()
+POSITIVE = number(0, None, open_lo=True)
+PORT = number(0, 65535, integer=True)
+SEED = number(0, 2**32 - 1, integer=True)
+
+
+def add_setup_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("setup (scene, tool, sensor)")
+    g.add_argument("--setup", metavar="SETUP.toml", help="a setup file (magtwin place writes best_setup.toml)")
+    g.add_argument("--scene", help="built-in scene name or path to a scene .xml (default: free)")
+    g.add_argument("--tool", metavar="FILE.toml", help="magnet tool description (default: assets/tools/default.toml)")
+    g.add_argument("--grade", help="magnet grade, e.g. N42, N52 (overrides the tool file)")
+    g.add_argument("--polarization-T", type=number(0, 1.6, open_lo=True), help="magnet polarization in tesla")
+    g.add_argument("--magnet-count", type=number(1, 50, integer=True), help="number of stacked magnets")
+    g.add_argument("--magnet-diameter-mm", type=FINITE)
+    g.add_argument("--magnet-length-mm", type=FINITE)
+    g.add_argument("--hole", choices=["none", "radial", "axial"])
+    g.add_argument("--hole-diameter-mm", type=FINITE)
+    g.add_argument("--polarity", choices=["toward", "away"], help="north face toward or away from the sensor")
+    g.add_argument("--sensor-mm", nargs=3, type=number(-2000, 2000), metavar=("X", "Y", "Z"),
+                   help="sensor position in the world frame, mm (default: the scene's; free scene 380 80 100)")
+    g.add_argument("--sensor-rpy-deg", nargs=3, type=number(-360, 360), metavar=("ROLL", "PITCH", "YAW"),
+                   help="sensor axes relative to the world, deg (default 0 0 0)")
+    g.add_argument("--background-mT", nargs=3, type=number(-100, 100), metavar=("BX", "BY", "BZ"),
+                   help="constant background field, world frame, mT (default 0 0 0)")
+    g.add_argument("--margin-mm", type=number(0, 50), help="collision safety margin (default 5)")
+    g.add_argument("--calibration", metavar="CAL.toml", help="apply a Hall calibration (magtwin calibrate fit)")
+
+
+def setup_from_args(args: argparse.Namespace):
+    """The Setup the setup options describe (the setup file first, then each option over it)."""
+    from twin.setup_file import SetupOptions, build_setup
+
+    options = SetupOptions(
+        setup_file=args.setup, scene=args.scene, tool_file=args.tool, calibration=args.calibration,
+        magnet={"grade": args.grade, "polarization_T": args.polarization_T, "count": args.magnet_count,
+                "diameter_mm": args.magnet_diameter_mm, "length_mm": args.magnet_length_mm, "hole": args.hole,
+                "hole_diameter_mm": args.hole_diameter_mm, "polarity": args.polarity},
+        sensor_mm=args.sensor_mm, sensor_rpy_deg=args.sensor_rpy_deg, background_mT=args.background_mT,
+        margin_mm=args.margin_mm)
+    return build_setup(options)
+
+
+def add_json(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def add_rerun(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rerun", metavar="TARGET", help="record to rerun: out.rrd, spawn, or connect[=ADDR]")
+
+
+def add_field_or_distance(p: argparse.ArgumentParser) -> None:
+    amount = p.add_mutually_exclusive_group()
+    amount.add_argument("--field-mT", type=number(0, 1000, open_lo=True), default=5.0,
+                        help="|B| on the magnet axis at the sensor (default 5 mT)")
+    amount.add_argument("--distance-mm", type=number(0, 1000, open_lo=True),
+                        help="magnet centre to sensor distance instead of |B|")
+
+
+def field_and_distance(args) -> tuple[float | None, float | None]:
+    """(field_T, distance_m): exactly one is set."""
+    if args.distance_mm is not None:
+        return None, args.distance_mm * 1e-3
+    return args.field_mT * 1e-3, None
+
+
+def add_workers(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=number(1, 256, integer=True),
+                   help="local worker processes for the grid (default: all cores)")
+
+
+def check_grid_size(n: int, what: str = "grid") -> None:
+    from twin.errors import ConfigError
+
+    if n > MAX_GRID_TARGETS:
+        raise ConfigError(f"the {what} has {n} targets, more than the {MAX_GRID_TARGETS} magtwin takes in one "
+                          f"command: use a coarser --step-deg or a smaller range")
+

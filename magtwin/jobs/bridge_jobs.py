@@ -1,0 +1,183 @@
+"""The bridge's commands as functions: the emulators, run, teach, and the run-log tools."""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from magtwin.jobs import JobResult
+from twin.errors import ConfigError
+
+
+def wait_for_stop(message: str) -> None:
+    """Print ``message`` and block until Ctrl-C or SIGTERM."""
+    print(message, flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.2):
+            pass
+    except KeyboardInterrupt:
+        pass
+
+
+def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, time_scale=1.0) -> JobResult:
+    """A virtual Ned2 on loopback (pyniryo TCP, rosbridge for pyniryo2, a joint-state port), until Ctrl-C."""
+    from bridge.emulator_ned2 import Ned2Emulator
+
+    if not (np.isfinite(time_scale) and 0 <= time_scale <= 100):
+        raise ConfigError(f"--time-scale must be between 0 (as fast as possible) and 100, got {time_scale:g}")
+    emu = Ned2Emulator(setup, port=port, state_port=state_port, time_scale=time_scale)
+    try:
+        emu.start()
+    except OSError as err:
+        raise ConfigError(f"cannot listen on 127.0.0.1:{port} or :{state_port} ({err.strerror}): choose free ports "
+                          f"with --port and --state-port") from None
+    rosbridge = None
+    if rosbridge_port:
+        from bridge.emulator_rosbridge import RosbridgeEmulator
+
+        try:
+            rosbridge = RosbridgeEmulator(emu.sim, port=rosbridge_port).start()
+        except (OSError, RuntimeError) as err:
+            emu.stop()
+            raise ConfigError(f"cannot serve rosbridge on 127.0.0.1:{rosbridge_port} ({err}): choose a free "
+                              f"--rosbridge-port (0 for none)") from None
+    try:
+        wait_for_stop(f"Ned2 emulator: pyniryo TCP on 127.0.0.1:{emu.port}, "
+                      + (f"rosbridge (pyniryo2) on 127.0.0.1:{rosbridge.port}, " if rosbridge else "")
+                      + f"joint state on 127.0.0.1:{emu.state_port} (Ctrl-C to stop)")
+    finally:
+        if rosbridge:
+            rosbridge.stop()
+        emu.stop()
+    return JobResult({"stopped": True}, "Ned2 emulator stopped")
+
+
+def emulate_hall(setup, *, robot_state="127.0.0.1:40011", link=None) -> JobResult:
+    """A virtual 2GO kit on a pseudo-terminal, streaming the twin's field for the emulated arm, until Ctrl-C."""
+    from bridge.connect import host_port
+    from bridge.emulator_hall import HallEmulator, check_link_path
+    from bridge.emulator_ned2 import read_state
+    from twin.twin import Twin
+
+    host, port = host_port(robot_state, 40011)
+    if link:
+        check_link_path(link)
+    emu = HallEmulator(Twin(setup), lambda: read_state(host, port)["joints"], link=link).start()
+    try:
+        wait_for_stop(f"Hall emulator: 2GO kit on {emu.device}" + (f" ({link})" if link else "")
+                      + f", field for the arm at {host}:{port} (Ctrl-C to stop)")
+    finally:
+        emu.stop()
+    return JobResult({"stopped": True}, "Hall emulator stopped")
+
+
+def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, resume=False, speed=0.3,
+        rerun=None) -> JobResult:
+    """A plan on the sim, an emulated or the real arm; exit status 3 when it stopped safely before the end."""
+    from bridge.connect import connect_hall, connect_robot
+    from bridge.run import execute_plan, prepare_run
+    from bridge.safety import SafetyGate
+    from twin.plans import Plan
+    from twin.twin import Twin
+
+    plan = Plan.load(plan_file)
+    twin = Twin(setup)
+    gate = SafetyGate(twin)
+    prepare_run(plan, twin, Path(out), resume, speed, gate)  # refuse before anything connects or moves
+    robot_link = connect_robot(robot, client, twin.setup)
+    recorder = _recorder(rerun, twin)
+    on_state = (lambda q: recorder.log_frame(twin, q, B_pred_T=twin.state(q).B_sensor)) if recorder else None
+    try:
+        sensor = connect_hall(hall, twin, robot_link)
+        result = execute_plan(plan, twin, robot_link, sensor, out, resume=resume, speed=speed, gate=gate,
+                              on_state=on_state)
+    finally:
+        robot_link.close()
+        if recorder:
+            recorder.close()
+    summary = {"completed": result.completed, "total": result.total, "log": str(result.log), "stopped": result.stopped}
+    if result.stopped:
+        print(f"magtwin run: stopped safely after {result.completed} of {result.total} waypoints: {result.stopped}; "
+              f"log {result.log} (continue with --resume)", file=sys.stderr)
+        return JobResult(summary, f"{result.completed} of {result.total} waypoints done", exit_code=3)
+    return JobResult(summary, f"{result.completed} of {result.total} waypoints done; log {result.log}")
+
+
+def _recorder(target, twin):
+    if not target:
+        return None
+    from twin.recording import Recorder
+
+    rec = Recorder(target)
+    rec.log_model(twin)
+    return rec
+
+
+def teach(setup, *, robot="127.0.0.1:40001", client="pyniryo", hall="sim", out, rerun=None, lines=None) -> JobResult:
+    """Hand-guided teaching in learning mode: Enter records a pose, q ends; writes plan.json and teach.csv."""
+    from bridge.connect import connect_hall, connect_robot
+    from bridge.teach import TeachSession
+    from twin.io import OutputFolder
+    from twin.twin import Twin
+
+    folder = OutputFolder(out, "teach")
+    twin = Twin(setup)
+    robot_link = connect_robot(robot, client, twin.setup)
+    recorder = _recorder(rerun, twin)
+    try:
+        session = TeachSession(twin, robot_link, connect_hall(hall, twin, robot_link))
+        session.start()
+        print("learning mode on: guide the arm by hand. Enter = record this pose, q + Enter = finish.", flush=True)
+        for line in (lines if lines is not None else sys.stdin):
+            if line.strip().lower() == "q":
+                break
+            _record_one(session, twin, recorder)
+        if not session.records:
+            session.stop()
+            raise ConfigError("no pose was recorded (press Enter at each pose, q to finish): nothing written")
+        with folder as tmp:
+            session.finish(tmp)
+    finally:
+        robot_link.close()
+        if recorder:
+            recorder.close()
+    n = len(session.records)
+    return JobResult({"n_poses": n, "plan": str(Path(out) / "plan.json"), "data": str(Path(out) / "teach.csv")},
+                     f"{n} poses: plan {Path(out) / 'plan.json'}, data {Path(out) / 'teach.csv'}")
+
+
+def _record_one(session, twin, recorder) -> None:
+    rec = session.record()
+    state = session.poll()
+    if recorder:
+        recorder.log_frame(twin, rec["q"], B_pred_T=rec["B_pred_T"], B_meas_T=rec["B_meas_T"])
+    print(f"recorded {rec['label']}: B meas {np.round(rec['B_meas_T'] * 1e3, 3).tolist()} mT, pred "
+          f"{np.round(rec['B_pred_T'] * 1e3, 3).tolist()} mT"
+          + (f"; warning: {state['warning']}" if state["warning"] else ""), flush=True)
+
+
+def runlog_csv(run_dir, *, out) -> JobResult:
+    """A run log's waypoints as the calibration fit's CSV (q1..q6 rad, bx_mT, by_mT, bz_mT)."""
+    from bridge.runlog import HALL_CSV_HEADER, is_hall_csv, waypoint_records
+    from twin.io import check_replaceable, write_csv
+
+    recs = waypoint_records(run_dir)
+    check_replaceable(out, is_hall_csv, "Hall data CSV")
+    write_csv(out, HALL_CSV_HEADER, [[*r["q_meas"], *r["B_meas_mT"]] for r in recs])
+    return JobResult({"n_waypoints": len(recs), "csv": str(out)}, f"{len(recs)} waypoints written to {out}")
+
+
+def runlog_summary(run_dir) -> JobResult:
+    """Measured against predicted field over a run's waypoints."""
+    from bridge.runlog import run_summary, waypoint_records
+
+    s = run_summary(waypoint_records(run_dir))
+    if not s["n_waypoints"]:
+        return JobResult(s, "no waypoint in the log")
+    return JobResult(s, f"{s['n_waypoints']} waypoints: |B_meas - B_pred| mean {s['field_error_mT']['mean']:.3f} / "
+                        f"max {s['field_error_mT']['max']:.3f} mT, angle mean {s['angle_error_deg']['mean']:.2f} deg")

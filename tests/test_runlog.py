@@ -1,0 +1,37 @@
+"""Run logs: append-only JSON Lines that survive a crash mid-write and never hold a NaN."""
+import json
+
+from bridge.runlog import RunLog, completed_waypoints, read_records
+
+
+def test_runlog_ignores_a_torn_last_line(tmp_path):
+    path = tmp_path / "run.jsonl"
+    with RunLog(path) as log:
+        log.append({"type": "waypoint", "index": 1})
+    with open(path, "a") as fh:
+        fh.write('{"type": "waypoint", "ind')  # a crash mid-write
+    assert [r["index"] for r in read_records(path)] == [1]
+    with RunLog(path) as log:  # appending repairs the tear first
+        log.append({"type": "waypoint", "index": 2})
+    assert [r["index"] for r in read_records(path)] == [1, 2]
+
+
+def test_records_are_valid_json_without_nan(tmp_path):
+    path = tmp_path / "run.jsonl"
+    with RunLog(path) as log:
+        log.append({"type": "waypoint", "index": 1, "B_meas_mT": [float("nan"), 1.0, float("inf")]})
+    line = path.read_text().splitlines()[0]
+    assert "NaN" not in line and "Infinity" not in line
+    assert json.loads(line)["B_meas_mT"] == [None, 1.0, None]
+
+
+def test_only_passed_waypoints_count_as_done():
+    records = [{"type": "start"}, {"type": "waypoint", "index": 1}, {"type": "waypoint_failed", "index": 2},
+               {"type": "waypoint", "index": "3"}]
+    assert completed_waypoints(records) == [1]
+
+
+def test_binary_garbage_ends_the_records(tmp_path):
+    path = tmp_path / "run.jsonl"
+    path.write_bytes(b'{"type": "start"}\n\xff\xfe\n{"type": "done"}\n')
+    assert read_records(path) == [{"type": "start"}]

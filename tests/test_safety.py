@@ -1,0 +1,107 @@
+"""The safety gate, without any robot client: whole plans are refused before a single command."""
+import json
+
+import numpy as np
+import pytest
+
+from bridge.hall import SimHall
+from bridge.run import execute_plan
+from bridge.runlog import LOG_NAME
+from bridge.safety import SafetyGate, UnsafeMotion
+from bridge.sim_robot import SimRobot
+from twin.ned2 import DENSE_STEP_RAD, GATE_LIMIT_MARGIN_RAD, GATE_MAX_STEP_RAD, PLAN_STEP_RAD, PLANNING_LIMIT_MARGIN_RAD
+from twin.plans import Plan, content_digest
+
+
+def _variant(plan, edit):
+    """plan as JSON, edited by ``edit`` (with the digest recomputed: the structure is fine, the motion is not)."""
+    data = plan.to_json()
+    edit(data)
+    data["content_sha256"] = content_digest(data)
+    return Plan.from_json(data)
+
+
+def _bad_plans(plan, twin):
+    """Broken variants of a good plan, with what the gate must say; the bad part is in a late segment, so a gate
+    that checked segment by segment while running would have moved the arm first."""
+    hi = twin.joint_range[:, 1]
+    mid = twin.joint_range.mean(axis=1)
+    late = list(range(plan.n_targets - 4, plan.n_targets))  # segments near the end of the plan
+    bad = []
+    for k in range(6):  # a via-point just past a joint limit
+        def edit(d, k=k):
+            seg = d["segments"][late[k % 4]]
+            out = list(seg["q_rad"][0])
+            out[k] = float(hi[k] + 0.05)
+            seg["q_rad"].insert(1, out)
+            seg["t_s"].insert(1, seg["t_s"][0])
+        bad.append((edit, "outside"))
+    for k in range(6):  # a step too long for one command
+        def edit(d, k=k):
+            seg = d["segments"][late[k % 4]]
+            q0 = seg["q_rad"][0]
+            jump = [v + (0.8 * (1 if v <= mid[j] else -1) if j == k else 0) for j, v in enumerate(q0)]
+            seg["q_rad"] = [q0, jump, seg["q_rad"][-1]]
+            seg["t_s"] = [seg["t_s"][0], seg["t_s"][0], seg["t_s"][-1]]
+        bad.append((edit, "in one step"))
+    for k in range(4):  # a path down through the table
+        def edit(d, k=k):
+            seg = d["segments"][late[k]]
+            start = np.array(seg["q_rad"][0])
+            path = [start + s * np.array([0, -0.25, 0.25, 0, 0, 0]) for s in range(0, 8)]
+            path = [np.clip(q, *twin.joint_range.T) for q in path] + [np.array(seg["q_rad"][-1])]
+            seg["q_rad"] = [q.tolist() for q in path]
+            seg["t_s"] = [seg["t_s"][0]] * (len(path) - 1) + [seg["t_s"][-1]]
+        bad.append((edit, None))  # a collision or a step too long: refused either way
+    return bad
+
+
+def test_gate_refuses_bad_plans_whole_before_any_command(twin, plan20, tmp_path, command_log):
+    bad = _bad_plans(plan20, twin)
+    assert len(bad) >= 16
+    for k, (edit, says) in enumerate(bad):
+        plan = _variant(plan20, edit)
+        robot = SimRobot()
+        log = command_log(robot)
+        with pytest.raises(UnsafeMotion) as err:
+            execute_plan(plan, twin, robot, SimHall(twin, robot), tmp_path / f"bad{k}")
+        assert says is None or says in str(err.value), (k, str(err.value))
+        assert log.sent == [], k  # not a single command, not even the move to the start
+        assert not (tmp_path / f"bad{k}" / LOG_NAME).exists()  # and no run was started
+
+
+def test_speed_cap_and_shapes(twin):
+    gate = SafetyGate(twin)
+    q = np.array([0, 0.5, -1.25, 0, 0, 0])
+    with pytest.raises(UnsafeMotion, match="velocity cap"):
+        gate.check(q, [q], speed=0.9)
+    with pytest.raises(UnsafeMotion, match="6 joints"):
+        gate.check(q, [[0, 0, 0]], speed=0.3)
+    with pytest.raises(UnsafeMotion, match="NaN"):
+        gate.check(q, [[0, 0.5, np.nan, 0, 0, 0]], speed=0.3)
+    with pytest.raises(UnsafeMotion, match="not a list of joint vectors"):
+        gate.check(q, [["0", "a", 0, 0, 0, 0]], speed=0.3)
+    assert gate.refused == 4
+
+
+def test_a_plan_made_by_the_twin_passes_its_own_gate(twin, plan20):
+    """What planning produces (inside its margin, short steps) is what the gate accepts: the margins chain."""
+    assert PLANNING_LIMIT_MARGIN_RAD > GATE_LIMIT_MARGIN_RAD and PLAN_STEP_RAD < GATE_MAX_STEP_RAD
+    assert DENSE_STEP_RAD <= 0.01
+    SafetyGate(twin).check_plan(plan20)
+
+
+def test_a_scene_with_a_nan_is_refused_at_load(tmp_path):
+    from twin.assets import asset
+    from twin.errors import AssetError
+    from twin.model import build_model
+    from twin.setup import Setup
+
+    text = asset("scenes", "free.xml").read_text()
+    robot = asset("mjcf", "ned2.xml")
+    text = text.replace('file="../mjcf/ned2.xml"', f'file="{robot}"')
+    bad = text.replace('pos="0.15 0 -0.01"', 'pos="nan 0 -0.01"', 1)
+    assert bad != text
+    (tmp_path / "nan.xml").write_text(bad)
+    with pytest.raises(AssetError, match="non-finite"):
+        build_model(Setup(scene=str(tmp_path / "nan.xml")))

@@ -1,0 +1,26 @@
+"""Target lists people write: a CSV of (alpha_y_deg, alpha_z_deg) pose targets, or of field vectors."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from twin.errors import ConfigError
+from twin.textfiles import read_csv_columns
+
+MAX_TARGETS = 20_000
+
+
+def read_angle_targets(path: Path | str) -> list[tuple[float, float]]:
+    """(alpha_y_deg, alpha_z_deg) per row, in file order; each inside its allowed range."""
+    if not Path(path).suffix and not Path(path).exists():
+        raise ConfigError(f"--targets must be octant, full or a CSV file; {path} is neither")
+    cols = read_csv_columns(path, ["alpha_y_deg", "alpha_z_deg"], "targets file")
+    ay, az = cols["alpha_y_deg"], cols["alpha_z_deg"]
+    if len(ay) > MAX_TARGETS:
+        raise ConfigError(f"{path}: {len(ay)} targets, more than the {MAX_TARGETS} one plan takes")
+    for name, values, lo, hi in (("alpha_y_deg", ay, -90, 90), ("alpha_z_deg", az, -180, 180)):
+        bad = np.flatnonzero((values < lo) | (values > hi))
+        if len(bad):
+            raise ConfigError(f"{path}: row {bad[0] + 2}: {name} = {values[bad[0]]:g} is outside [{lo}, {hi}]")
+    return list(zip(ay.tolist(), az.tolist()))
