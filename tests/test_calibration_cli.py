@@ -52,3 +52,22 @@ def test_nv_fit_bad_data(tmp_path):
         p = run("nv", "fit", tmp_path / name)
         assert p.returncode == 2, (name, p.stdout, p.stderr)
         assert says in p.stderr and len(p.stderr.strip().splitlines()) == 1, (name, p.stderr)
+
+
+def test_an_odmr_fit_of_pure_noise_is_refused(tmp_path):
+    rng = np.random.default_rng(3)
+    f = np.arange(2600, 3150, 0.5)
+    noise = tmp_path / "noise.csv"
+    noise.write_text("freq_MHz,signal\n" + "".join(f"{x},{1 + 0.01 * rng.normal():.6f}\n" for x in f))
+    p = run("odmr", "fit", noise, "--json")
+    assert p.returncode == 2 and "no resonance stands out of the noise" in p.stderr, p.stderr
+    assert p.stdout == ""
+
+
+def test_odmr_and_nv_refuse_nonsense_constants(tmp_path):
+    out = tmp_path / "s.csv"
+    for args, says in ((["--D-GHz", "0"], "--D-GHz"), (["--freq-MHz", "3000", "2000", "1"], "START < STOP"),
+                       (["--freq-MHz", "2000", "3000", "1e-7"], "points")):
+        p = run("odmr", "simulate", "--B-nv-mT", 1, 1, 1, "--out", out, *args)
+        assert p.returncode == 2 and says in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not out.exists()

@@ -128,3 +128,48 @@ def test_calibrate_cli_round_trip(bench, tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "missing column(s) bz_mT" in p.stderr and not out.exists()
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_a_fitted_gain_is_written_applied_to_readings_and_refused_when_unphysical(bench, tmp_path):
+    """A bench whose Hall chip has axis gains and cross-axis terms: the fitted K goes into cal.toml and the bridge
+    corrects every reading by it, so measured and predicted fields agree; an unphysical K is never written."""
+    from bridge.connect import CalibratedHall, connect_hall
+    from bridge.hall import HallReading, HallSensor
+
+    nominal, truth, Q, _ = bench
+    K = np.array([[1.03, 0.02, 0.0], [-0.015, 0.97, 0.01], [0.005, 0.0, 1.02]])
+    b = truth.states(Q).B_sensor @ K.T  # noiseless, to see the correction exactly
+    cal = fit_hall(nominal, Q, b, with_gain=True)
+    path = write_calibration(tmp_path / "cal.toml", nominal, cal, source="synthetic")
+    calibrated = Twin(apply_calibration(nominal.setup, load_calibration(path)))
+    assert np.allclose(calibrated.setup.hall_gain, cal.gain)
+
+    class Replay(HallSensor):  # the chip's raw readings at pose k
+        k = 0
+
+        def read(self, n=8):
+            return HallReading(b[self.k], np.zeros(3), n, False)
+
+    sensor = connect_hall("sim", calibrated, None)
+    assert isinstance(sensor, CalibratedHall)
+    sensor.inner = Replay()
+    for k in (0, 7, 21):
+        sensor.inner.k = k
+        np.testing.assert_allclose(sensor.read().B_T, calibrated.state(Q[k]).B_sensor, atol=2e-6)
+    bad = fit_hall(nominal, Q, b, with_gain=True)
+    bad.gain = np.zeros((3, 3))
+    with pytest.raises(DataError, match="not a real sensor"):
+        write_calibration(tmp_path / "bad.toml", nominal, bad)
+    assert not (tmp_path / "bad.toml").exists()
+
+
+def test_fits_the_data_cannot_support_are_refused_or_warned(bench, tmp_path):
+    nominal, truth, Q, b = bench
+    flipped = fit_hall(nominal, Q, -b)  # the sensor mounted upside down, or the cable swapped
+    assert any("rotation" in w or "scale" in w for w in flipped.warnings), flipped.warnings
+    rotated = fit_hall(nominal, Q, b @ Rotation.from_euler("y", 117, degrees=True).as_matrix().T)
+    assert any("117" in w or "rotation is" in w for w in rotated.warnings), rotated.warnings
+    negative = fit_hall(nominal, Q, b)
+    negative.values["polarization_scale"] = -0.4
+    with pytest.raises(DataError, match="not physical"):
+        write_calibration(tmp_path / "neg.toml", nominal, negative)
