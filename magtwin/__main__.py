@@ -1,3 +1,4 @@
 from magtwin.cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # worker processes (spawned) import this module again: they must not run the CLI
+    raise SystemExit(main())

@@ -46,7 +46,7 @@ def test_fig3c_with_the_exact_model(twin):
     fd = FieldDesigner(twin)
     Bw = 5e-3 * np.array([1.0, 0, 0])
     start = twin.sensor_pos + [-0.099, 0, 0.0157]
-    position, axis, steps = fd._dipole_pose(Bw, start)
+    position, axis, steps = fd.methods["replace"].dipole_pose(Bw, start)
     kinds = [s["step"] for s in steps]
     assert kinds[:3] == ["iii dipole inverse", "iii exact refinement", "iv along the axis"]
     R = Rotation.align_vectors([axis], [[1, 0, 0]])[0].as_matrix()
@@ -133,8 +133,37 @@ def test_field_ik_finds_the_pocket_under_the_objective(confocal):
 
 
 def test_a_target_without_a_free_placement_says_why(confocal):
-    """With the largest margin allowed (50 mm) nothing fits in the confocal scene: the reason counts the placements tried."""
+    """With the largest margin allowed (50 mm) nothing fits in the confocal scene: the reason counts the placements
+    and arm solutions tried and says how near the nearest miss came."""
     t = Twin(Setup(scene="confocal", margin_m=0.05))
     d = FieldDesigner(t).field_ik(np.array([0, 0, -5e-3]))
     assert not d.ok
-    assert "placements making this field leave the tool clear" in d.reason
+    assert "placements make this field within reach" in d.reason and "nearest miss is" in d.reason
+
+
+def test_candidates_are_free_exact_and_independent_of_the_previous_pose(confocal):
+    """The method contract: every candidate free at the margin and within tolerance; the candidates do not depend
+    on where the arm was, only the choice does (the least joint travel, with clearance)."""
+    t, fd = confocal
+    B = 5e-3 * direction(np.radians(60), np.radians(60))
+    c = fd.candidates("field-ik", B)
+    assert len(c.designs) >= 2
+    for d in c.designs:
+        assert fd.checker.is_free(d.q) and d.within_tolerance and d.clearance_m >= t.setup.margin_m
+    def score(d, q_prev):
+        return min(d.clearance_m, 0.03) - 0.01 * np.max(np.abs(d.q - q_prev))
+
+    for prev in c.designs:  # from each candidate's pose, the choice is the best trade of clearance and travel
+        chosen = fd.design("field-ik", B, q_prev=prev.q)
+        assert score(chosen, prev.q) == max(score(d, prev.q) for d in c.designs)
+    assert [d.q.tolist() for d in fd.candidates("field-ik", B).designs] == [d.q.tolist() for d in c.designs]
+
+
+def test_a_design_grid_is_the_same_for_any_worker_count(confocal):
+    t, fd = confocal
+    ay, az = grid(0, 90, 30, "alpha_y"), grid(0, 90, 30, "alpha_z")
+    one = run_design(t, 5e-3, ay, az, methods=("axis", "field-ik"), designer=fd, workers=1)
+    two = run_design(t, 5e-3, ay, az, methods=("axis", "field-ik"), designer=fd, workers=2)
+    for a, b in zip(one.points, two.points):
+        assert a.auto.method == b.auto.method
+        np.testing.assert_array_equal(a.auto.q, b.auto.q)

@@ -103,5 +103,5 @@ def test_a_scene_with_a_nan_is_refused_at_load(tmp_path):
     bad = text.replace('pos="0.15 0 -0.01"', 'pos="nan 0 -0.01"', 1)
     assert bad != text
     (tmp_path / "nan.xml").write_text(bad)
-    with pytest.raises(AssetError, match="non-finite"):
+    with pytest.raises(AssetError, match="non-finite|NaN"):
         build_model(Setup(scene=str(tmp_path / "nan.xml")))

@@ -5,7 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.design import Design, FieldDesigner
+from twin.design import Design, FieldDesigner, choose
+from twin.parallel import map_ordered
 from twin.scan import meander
 from twin.sequence import Stop
 from twin.targets import direction
@@ -21,6 +22,11 @@ class DesignPoint:
     alpha_z: float
     designs: dict[str, Design]  # per method
     auto: Design
+    primary: str = "auto"  # the method whose designs the grid's plan and table use
+
+    @property
+    def chosen(self) -> Design:
+        return self.auto if self.primary == "auto" else self.designs[self.primary]
 
     def covered(self, d: Design) -> bool:
         return d.ok and d.similarity >= COVERAGE_S and np.degrees(d.angle_error_rad) <= COVERAGE_ANGLE_DEG
@@ -39,7 +45,7 @@ class DesignGrid:
         cov["auto"] = float(np.mean([p.covered(p.auto) for p in self.points]))
         used: dict[str, int] = {}
         for p in self.points:
-            key = p.auto.method if p.covered(p.auto) else "none"
+            key = p.auto.method.removeprefix("auto:") if p.covered(p.auto) else "none"
             used[key] = used.get(key, 0) + 1
         s99 = float(np.mean([p.auto.similarity >= 0.99 for p in self.points]))
         auto_ok = [p.auto for p in self.points if p.auto.ok]
@@ -52,7 +58,7 @@ class DesignGrid:
     def stops(self) -> list[Stop]:
         out = []
         for p in self.points:
-            d = p.auto
+            d = p.chosen
             label = f"ay={np.degrees(p.alpha_y):g} az={np.degrees(p.alpha_z):g}"
             target = {"alpha_y_deg": float(np.degrees(p.alpha_y)), "alpha_z_deg": float(np.degrees(p.alpha_z)),
                       "method": d.method, "similarity": d.similarity, "B_target_mT": (d.B_target * 1e3).round(6).tolist()}
@@ -61,28 +67,49 @@ class DesignGrid:
         return out
 
 
-def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, methods=ORDER,
-               designer: FieldDesigner | None = None, progress=None) -> DesignGrid:
+def _designer(setup):
+    from twin.twin import Twin
+
+    return FieldDesigner(Twin(setup))
+
+
+def _candidates(designer, job):
+    """The requested methods' candidates for one target, and auto's (reusing them): the part of a grid that
+    parallelises."""
+    B, methods = job
+    found = {m: designer.candidates(m, B) for m in methods}
+    found["auto"] = designer.methods["auto"].candidates(B, dict(found))
+    return found
+
+
+def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, methods=("axis",),
+               designer: FieldDesigner | None = None, progress=None, workers: int | None = 1,
+               primary: str = "auto") -> DesignGrid:
     """B = field_T * n(alpha_y, alpha_z) in the sensor frame, polarity sign included (the field, not the magnet
-    axis, is the target). Consecutive targets start from the previous solution, so a scan stays smooth."""
+    axis, is the target), visited as a meander: each of ``methods`` on every target (for comparison), and auto
+    (the first of axis, field-ik, replace within tolerance, evaluated only as far as needed). Candidates for every
+    target come first (on ``workers`` local processes; None: all cores), then one sequential pass chooses, each
+    target from the previous one's configuration, so a scan stays smooth and the result is the same for any
+    worker count. ``primary`` (auto or one of ``methods``) is the method whose designs the plan uses."""
     designer = designer or FieldDesigner(twin)
+    if primary != "auto" and primary not in methods:
+        raise ValueError(f"the primary method {primary!r} must be one of the methods run")
+    for m in methods:
+        if m not in ORDER:
+            raise ValueError(f"a design grid runs the methods {', '.join(ORDER)}, not {m!r}")
+    order = meander(alpha_y, alpha_z)
+    targets = [field_T * direction(float(alpha_y[iy]), float(alpha_z[iz])) for iy, iz in order]
+    found = map_ordered(twin.setup, _designer, _candidates, [(designer.validate_target(B), tuple(methods))
+                                                             for B in targets], workers, designer, progress)
     grid = DesignGrid(alpha_y, alpha_z, field_T)
     q_prev = None
-    order = meander(alpha_y, alpha_z)
-    for k, (iy, iz) in enumerate(order):
-        ay, az = float(alpha_y[iy]), float(alpha_z[iz])
-        B = field_T * direction(ay, az)
-        designs = {}
-        for m in methods:
-            designs[m] = designer.design(m, B, q_prev)
-        auto = next((designs[m] for m in ORDER if m in designs and designs[m].within_tolerance),
-                    max(designs.values(), key=lambda d: d.similarity))
-        point = DesignPoint(ay, az, designs, auto)
-        if point.covered(auto):
-            q_prev = auto.q
+    for (iy, iz), cands in zip(order, found):
+        designs = {m: choose(cands[m], q_prev) for m in methods}
+        auto = choose(cands["auto"], q_prev)
+        point = DesignPoint(float(alpha_y[iy]), float(alpha_z[iz]), designs, auto, primary)
+        if point.covered(point.chosen):
+            q_prev = point.chosen.q
         grid.points.append(point)
-        if progress:
-            progress(k + 1, len(order))
     return grid
 
 
@@ -95,7 +122,7 @@ def design_table(grid: DesignGrid) -> tuple[list[str], list[list]]:
     """One row per target of the auto choice, for people (deg, mm, mT); joints in rad."""
     rows = []
     for p in grid.points:
-        d = p.auto
+        d = p.chosen
         q = d.q if d.ok else np.full(6, np.nan)
         rows.append([round(np.degrees(p.alpha_y), 6), round(np.degrees(p.alpha_z), 6), d.method, int(d.ok),
                      round(d.similarity, 6), round(np.degrees(d.angle_error_rad), 6),

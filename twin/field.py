@@ -17,7 +17,7 @@ and the field there, B_k(u_k), turns back as B = R sum_k R_k B_k(u_k).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import magpylib as magpy
@@ -117,6 +117,7 @@ class ToolField:
 
     sources: CylinderSources
     background_T: np.ndarray  # world frame
+    cache: dict = field(default_factory=dict, compare=False, repr=False)  # derived numbers (twin.targets)
 
     @classmethod
     def from_tool(cls, tool: ToolSpec, background_T=(0.0, 0.0, 0.0)) -> "ToolField":
@@ -131,7 +132,11 @@ class ToolField:
         magnet_pos = np.broadcast_to(magnet_pos, (n, 3))
         magnet_rot = np.broadcast_to(magnet_rot, (n, 3, 3))
         if model == "exact":
-            B = cylinder_field(self.sources, observers, magnet_pos, magnet_rot)
+            # magpylib's elliptic-integral loop never ends on a NaN: non-finite poses give NaN without calling it
+            ok = np.isfinite(observers).all(1) & np.isfinite(magnet_pos).all(1) & np.isfinite(magnet_rot).all((1, 2))
+            B = np.full((n, 3), np.nan)
+            if ok.any():
+                B[ok] = cylinder_field(self.sources, observers[ok], magnet_pos[ok], magnet_rot[ok])
         elif model == "dipole":
             m_world = np.einsum("nij,j->ni", magnet_rot, self.sources.moment_vector)
             B = dipole_field(m_world, observers, magnet_pos)

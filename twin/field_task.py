@@ -62,3 +62,48 @@ class FieldTask(mink.Task):
         jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         mujoco.mj_jacSite(m, d, jp, jr, self.site)
         return (Gp @ jp + Gw @ jr) / B_SCALE_T
+
+
+class FieldPolisher:
+    """IK on the field itself: the FieldTask (exact model) under the joint limits and mink's collision avoidance
+    at the margin, Gauss-Newton steps from a start configuration. What field-IK design uses where a pose is close
+    but the exact model says it misses (the MuJoCo collision check still decides)."""
+
+    def __init__(self, twin, max_iterations: int = 80):
+        from twin.ned2 import PLANNING_LIMIT_MARGIN_RAD
+
+        model = twin.model
+        self.twin, self.max_iterations = twin, max_iterations
+        self._qadr = twin.assembly.joint_qpos
+        self.configuration = mink.Configuration(model)
+        self.task = FieldTask(twin.field, twin.sensor_pos, twin.assembly.magnet_site, np.zeros(3))
+        self.posture = mink.PostureTask(model, cost=1e-2)
+        movable = [g for g in twin.assembly.robot_geoms if model.body_dofnum[model.geom_bodyid[g]] > 0
+                   or g in twin.assembly.tool_geoms]
+        scene = twin.assembly.scene_geoms
+        limit = mink.ConfigurationLimit(model, gain=0.95, min_distance_from_limits=PLANNING_LIMIT_MARGIN_RAD)
+        self.limits = [limit]
+        if len(scene):
+            pairs = [([model.geom(g).name for g in movable], [model.geom(g).name for g in scene])]
+            self.limits.append(mink.CollisionAvoidanceLimit(model, pairs, minimum_distance_from_collisions=
+                                                            twin.setup.margin_m + 0.002, collision_detection_distance=0.05))
+
+    def polish(self, q0, B_world_T):
+        """A configuration whose field is B_world_T within 2 uT, starting from q0, or None."""
+        cfg = self.configuration
+        q = cfg.q.copy()
+        q[self._qadr] = q0
+        cfg.update(q)
+        self.task.set_target(B_world_T)
+        self.posture.set_target(q)
+        tasks = [self.task, self.posture]
+        for _ in range(self.max_iterations):
+            if np.linalg.norm(self.task.compute_error(cfg)) < 2e-3:  # 2 uT
+                return np.clip(cfg.q[self._qadr], *self.twin.planning_range.T)
+            try:
+                v = mink.solve_ik(cfg, tasks, dt=1.0, solver="daqp", damping=1e-4, limits=self.limits)
+            except mink.exceptions.NoSolutionFound:
+                # A start inside the margin makes the collision rows infeasible: step without them.
+                v = mink.solve_ik(cfg, tasks, dt=1.0, solver="daqp", damping=1e-4, limits=self.limits[:1])
+            cfg.integrate_inplace(np.clip(v, -0.3, 0.3), 1.0)
+        return None

@@ -186,7 +186,8 @@ def design_figure(result, path: Path, title: str = "") -> Path:
         i, j = index[(round(p.alpha_y, 9), round(p.alpha_z, 9))]
         if "axis" in p.designs:
             axis_map[i, j] = 0 if p.covered(p.designs["axis"]) else 3
-        design_map[i, j] = names.index(p.auto.method) if p.covered(p.auto) else 3
+        d = p.chosen
+        design_map[i, j] = names.index(d.method.removeprefix("auto:")) if p.covered(d) else 3
     hz = (az[1] - az[0]) / 2 if len(az) > 1 else 0.5
     hy = (ay[1] - ay[0]) / 2 if len(ay) > 1 else 0.5
     extent = (az[0] - hz, az[-1] + hz, ay[-1] + hy, ay[0] - hy)

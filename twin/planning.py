@@ -1,8 +1,9 @@
 """Collision-free joint-space motion planning with OMPL, dense re-validation and time parameterisation.
 
 * Validity = the twin's collision check at the safety margin (``CollisionChecker.is_free``).
-* Planners: RRTConnect (default) or LBKPIECE1 (the seed paper's, MoveIt's default for the Ned2), then OMPL's
-  path simplification.
+* Planners: ``roadmap`` (default: the setup's cached multi-query roadmap, ``twin.roadmap``, with RRTConnect
+  where it cannot answer), or OMPL's RRTConnect or LBKPIECE1 (the seed paper's, MoveIt's default for the Ned2)
+  with OMPL's path simplification.
 * Every planned path is re-checked densely, interpolated at <= ``max_step_rad`` (0.01 rad) per joint, before
   it is returned; a path that fails is re-planned with a finer motion-checking resolution, never returned.
 * Time: each segment between via-points is a rest-to-rest trapezoidal profile, all joints synchronised to the
@@ -13,6 +14,7 @@
 """
 from __future__ import annotations
 
+import atexit
 import multiprocessing as mp
 import time
 from dataclasses import dataclass, field
@@ -22,7 +24,8 @@ import numpy as np
 from twin.collision import CollisionChecker, CollisionReport
 from twin.ned2 import ACCELERATION_LIMITS, DENSE_STEP_RAD, VELOCITY_LIMITS
 
-PLANNERS = ("RRTConnect", "LBKPIECE1")
+PLANNERS = ("roadmap", "RRTConnect", "LBKPIECE1")
+DEFAULT_PLANNER = "roadmap"
 
 
 @dataclass
@@ -66,14 +69,36 @@ def _seed_ompl_once(ou, seed: int | None) -> None:
     _ompl_seeded = True
 
 
-def plan_path(checker: CollisionChecker, joint_range: np.ndarray, q_start, q_goal, planner: str = "RRTConnect",
-              timeout_s: float = 1.0, seed: int | None = 0) -> PlanResult:
-    """Plan in this process (holds the GIL for up to ``timeout_s`` per attempt). ``seed`` seeds OMPL's random
-    numbers on the first call in a process, for repeatable plans."""
-    from ompl import base as ob
-    from ompl import geometric as og
-    from ompl import util as ou
+_ROADMAPS: dict = {}
 
+
+def roadmap_for(checker: CollisionChecker, joint_range):
+    """This process's roadmap of the checker's setup (from the disk cache, or built and cached); what it learns
+    about its edges is written back when the process ends."""
+    from twin.roadmap import Roadmap
+
+    key = (checker.assembly.setup, tuple(np.round(np.asarray(joint_range, float), 12).ravel()))
+    if key not in _ROADMAPS:
+        if not _ROADMAPS:
+            atexit.register(save_roadmaps)
+        _ROADMAPS[key] = Roadmap.for_setup(checker, joint_range)
+    return _ROADMAPS[key]
+
+
+def save_roadmaps() -> None:
+    for roadmap in _ROADMAPS.values():
+        if roadmap.dirty:
+            try:
+                roadmap.save()
+            except OSError:  # a full or read-only cache folder costs only the head start next time
+                pass
+
+
+def plan_path(checker: CollisionChecker, joint_range: np.ndarray, q_start, q_goal, planner: str = DEFAULT_PLANNER,
+              timeout_s: float = 1.0, seed: int | None = 0) -> PlanResult:
+    """Plan in this process. ``roadmap`` (the default) answers from the setup's cached roadmap and falls back to
+    RRTConnect when it cannot; OMPL's planners hold the GIL for up to ``timeout_s`` per attempt, and ``seed``
+    seeds OMPL's random numbers on the first call in a process, for repeatable plans."""
     if planner not in PLANNERS:
         raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
     q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
@@ -85,8 +110,21 @@ def plan_path(checker: CollisionChecker, joint_range: np.ndarray, q_start, q_goa
     t0 = time.perf_counter()
     if np.max(np.abs(q_goal - q_start)) < 1e-12:
         return PlanResult(True, np.stack([q_start, q_goal]), planning_time_s=0.0)
-    if first_collision(checker, np.stack([q_start, q_goal])) is None:  # the straight segment is free
+    if planner == "roadmap":
+        path = roadmap_for(checker, joint_range).plan(checker, q_start, q_goal)
+        if path is not None:
+            return PlanResult(True, path, planning_time_s=time.perf_counter() - t0, attempts=1)
+        planner = "RRTConnect"
+    elif first_collision(checker, np.stack([q_start, q_goal])) is None:  # the straight segment is free
         return PlanResult(True, np.stack([q_start, q_goal]), planning_time_s=time.perf_counter() - t0, attempts=0)
+    return _ompl_path(checker, joint_range, q_start, q_goal, planner, timeout_s, seed, t0)
+
+
+def _ompl_path(checker, joint_range, q_start, q_goal, planner, timeout_s, seed, t0) -> PlanResult:
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
     ou.setLogLevel(ou.LogLevel.LOG_ERROR)
     _seed_ompl_once(ou, seed)
     space = ob.RealVectorStateSpace(6)
@@ -210,7 +248,7 @@ class PlannerProcess:
         self._proc = ctx.Process(target=_worker, args=(child, setup), daemon=True)
         self._proc.start()
 
-    def plan(self, q_start, q_goal, planner: str = "RRTConnect", timeout_s: float = 1.0, seed: int | None = 0,
+    def plan(self, q_start, q_goal, planner: str = DEFAULT_PLANNER, timeout_s: float = 1.0, seed: int | None = 0,
              wait_s: float | None = None) -> PlanResult:
         self._conn.send((np.asarray(q_start, float), np.asarray(q_goal, float), planner, timeout_s, seed))
         if not self._conn.poll(wait_s if wait_s is not None else 60 + 4 * timeout_s):

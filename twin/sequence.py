@@ -7,7 +7,7 @@ import numpy as np
 
 from twin.ik import PoseIK
 from twin.ned2 import ACCELERATION_LIMITS, HOME, PLAN_STEP_RAD, VELOCITY_LIMITS
-from twin.planning import densify, plan_path, time_parameterize
+from twin.planning import DEFAULT_PLANNER, densify, plan_path, time_parameterize
 from twin.plans import Plan, Segment, Waypoint, setup_fingerprint
 
 
@@ -32,7 +32,7 @@ def stops_from_scan(scan) -> list[Stop]:
     return stops
 
 
-def plan_sequence(twin, stops, *, planner: str = "RRTConnect", timeout_s: float = 1.0, q_home=HOME,
+def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: float = 1.0, q_home=HOME,
                   calibration: str | None = None, checker=None, progress=None) -> Plan:
     """Chain collision-free motions through the stops that have joints, in order. A stop whose motion cannot
     be planned is skipped with its reason; the next starts from the last one reached. Accepts a ScanResult."""

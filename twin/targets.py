@@ -19,7 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from twin.errors import ConfigError
 from twin.field import ToolField
@@ -87,14 +86,29 @@ class DistanceRange:
 
 
 def distance_for_field(field: ToolField, magnitude_T: float, limits: DistanceRange) -> float:
-    """r such that the exact on-axis |B|(r) = magnitude; ConfigError naming the achievable range otherwise."""
+    """r such that the exact on-axis |B|(r) = magnitude; ConfigError naming the achievable range otherwise.
+    Solved on a log-log table of the exact field (one batched evaluation) and polished by Newton steps to
+    1e-12 relative; remembered per field, since grids ask for the same magnitude again and again."""
+    key = (round(float(magnitude_T), 15), limits.min_m, limits.max_m)
+    cache = field.cache.setdefault("distance_for_field", {})
+    if key in cache:
+        return cache[key]
     b_min, b_max = limits.field_range_T(field)
     if not (math.isfinite(magnitude_T) and b_min <= magnitude_T <= b_max):
         raise ConfigError(f"|B| = {magnitude_T * 1e3:.3f} mT cannot be made on the magnet axis within "
                           f"{limits.min_m * 1e3:.0f}-{limits.max_m * 1e3:.0f} mm: achievable "
                           f"{b_min * 1e3:.3f}-{b_max * 1e3:.1f} mT")
-    return float(brentq(lambda r: on_axis_field(field, r)[0] - magnitude_T, limits.min_m, limits.max_m,
-                        xtol=1e-10, rtol=1e-12))
+    r_grid = np.geomspace(limits.min_m, limits.max_m, 256)
+    logB = np.log(on_axis_field(field, r_grid))  # decreasing in r
+    r = float(np.exp(np.interp(np.log(magnitude_T), logB[::-1], np.log(r_grid)[::-1])))
+    for _ in range(6):
+        b, b_h = on_axis_field(field, [r, r * (1 + 1e-7)])
+        step = (b - magnitude_T) * r * 1e-7 / (b_h - b)
+        r = float(np.clip(r - step, limits.min_m, limits.max_m))
+        if abs(step) < 1e-13 * r:
+            break
+    cache[key] = r
+    return r
 
 
 def pose_for_field(B_sensor_T, sensor_point, sensor_rot, field: ToolField, limits: DistanceRange,

@@ -24,3 +24,21 @@ def read_angle_targets(path: Path | str) -> list[tuple[float, float]]:
         if len(bad):
             raise ConfigError(f"{path}: row {bad[0] + 2}: {name} = {values[bad[0]]:g} is outside [{lo}, {hi}]")
     return list(zip(ay.tolist(), az.tolist()))
+
+
+def read_magnet_targets(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
+    """Magnet centres (N, 3) in m and axes (N, 3), unit, world frame, from a CSV with x_mm, y_mm, z_mm, ax, ay,
+    az (one target per row)."""
+    cols = read_csv_columns(path, ["x_mm", "y_mm", "z_mm", "ax", "ay", "az"], "targets file")
+    centres = np.column_stack([cols["x_mm"], cols["y_mm"], cols["z_mm"]]) * 1e-3
+    axes = np.column_stack([cols["ax"], cols["ay"], cols["az"]])
+    if len(centres) > MAX_TARGETS:
+        raise ConfigError(f"{path}: {len(centres)} targets, more than the {MAX_TARGETS} one command takes")
+    norm = np.linalg.norm(axes, axis=1)
+    bad = np.flatnonzero(norm < 1e-9)
+    if len(bad):
+        raise ConfigError(f"{path}: row {bad[0] + 2}: the axis (ax, ay, az) is zero; give a direction")
+    far = np.flatnonzero(np.abs(centres).max(axis=1) > 5.0)
+    if len(far):
+        raise ConfigError(f"{path}: row {far[0] + 2}: the centre is more than 5 m from the origin (units are mm)")
+    return centres, axes / norm[:, None]

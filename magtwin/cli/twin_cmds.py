@@ -20,6 +20,10 @@ def add_commands(sub) -> None:
     p.add_argument("--rad", action="store_true", help="--joints are in radians")
     p.add_argument("--model", choices=["exact", "dipole"], default="exact", help="field model (default exact)")
 
+    p = _command(sub, "ik", cmd_ik, "every IK branch of magnet targets (centre and axis), with why each is usable")
+    p.add_argument("--targets", required=True, metavar="TARGETS.csv",
+                   help="CSV x_mm,y_mm,z_mm,ax,ay,az: magnet centre (mm) and magnet axis, world frame")
+
     p = _command(sub, "scan", cmd_scan, "octant scan of field directions (seed paper Fig. 2B)", rerun=True)
     add_field_or_distance(p)
     p.add_argument("--step-deg", type=STEP, default=10.0, help="grid step in alpha_y and alpha_z (default 10)")
@@ -111,7 +115,8 @@ def _sphere(p) -> None:
 
 
 def _planner(p) -> None:
-    p.add_argument("--planner", choices=["RRTConnect", "LBKPIECE1"], default="RRTConnect")
+    p.add_argument("--planner", choices=["roadmap", "RRTConnect", "LBKPIECE1"], default="roadmap",
+                   help="roadmap: the scene's cached multi-query roadmap (RRTConnect where it cannot answer)")
 
 
 def _jobs():
@@ -127,6 +132,10 @@ def cmd_info(args) -> int:
 def cmd_field(args) -> int:
     q = args.joints if args.rad else [math.radians(v) for v in args.joints]
     return emit(args, _jobs().field(setup_from_args(args), q, model=args.model))
+
+
+def cmd_ik(args) -> int:
+    return emit(args, _jobs().ik(setup_from_args(args), args.targets))
 
 
 def cmd_scan(args) -> int:

@@ -76,6 +76,22 @@ def field(setup, q_rad, model: str = "exact") -> JobResult:
     return JobResult(summary, line)
 
 
+def ik(setup, targets) -> JobResult:
+    """Every IK branch of each magnet target (CSV x_mm, y_mm, z_mm, ax, ay, az; world frame): for each row, the
+    list of branches {q_rad, free, reason} (reason: joint_limits, self_collision or scene_collision; null when
+    free)."""
+    from twin.ik import PoseIK
+    from twin.targets_file import read_magnet_targets
+
+    centres, axes = read_magnet_targets(targets)
+    rows = PoseIK(_twin(setup)).branches(centres, axes)
+    summary = [[{"q_rad": _rounded(b.q, 12), "free": b.free, "reason": b.reason} for b in row] for row in rows]
+    n, free = sum(len(r) for r in rows), sum(b.free for r in rows for b in r)
+    reachable = sum(any(b.free for b in r) for r in rows)
+    return JobResult(summary, f"{len(rows)} targets: {n} branches, {free} usable; {reachable} targets have a usable "
+                              f"branch")
+
+
 def _grid(ay_deg, az_deg, step_deg):
     from magtwin.cli.options import check_grid_size
     from twin.scan import grid
@@ -219,7 +235,7 @@ def collisions(setup, *, field_T=None, distance_m=None, sphere="octant", alpha_y
     return JobResult(summary, line, out)
 
 
-def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_deg=10.0, planner="RRTConnect",
+def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_deg=10.0, planner="roadmap",
          timeout_s=1.0, rerun=None) -> JobResult:
     """Collision-free motion through a sequence of pose targets, written as a plan file."""
     from twin.io import check_replaceable
@@ -261,11 +277,11 @@ def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_de
     return JobResult(summary, line, Path(out))
 
 
-def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0, planner="RRTConnect", out=None,
+def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0, planner="roadmap", out=None,
            rerun=None, workers=None) -> JobResult:
     """Collision-free field design over the sphere (Fig. 3B-E and beyond): design.csv, design.png, plan.json."""
     from twin.design import METHODS, FieldDesigner
-    from twin.design_run import ORDER, design_table, run_design
+    from twin.design_run import design_table, run_design
     from twin.figures import design_figure
     from twin.io import OutputFolder, write_csv, write_json
     from twin.sequence import plan_sequence
@@ -277,10 +293,10 @@ def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0
     twin = _twin(setup)
     designer = FieldDesigner(twin)
     designer.validate_target(np.array([field_T, 0, 0]))  # refuse an unmakeable |B| before the grid
-    methods = ORDER if method == "auto" else (method,)
-    result = run_design(twin, field_T, ay, az, methods, designer)
+    methods = ("axis",) if method in ("auto", "axis") else ("axis", method)
+    result = run_design(twin, field_T, ay, az, methods, designer, workers=workers, primary=method)
     summary = result.summary()
-    done = [p.auto for p in result.points if p.covered(p.auto)]
+    done = [p.chosen for p in result.points if p.covered(p.chosen)]
     record_poses(rerun, twin, [d.q for d in done], [d.B_achieved for d in done], [d.B_target for d in done])
     summary["scene"] = str(setup.scene)
     if folder:

@@ -1,0 +1,125 @@
+"""``FieldDesigner``: collision-free poses that make a target field, by the methods of ``twin.design``.
+
+``design(method, B, q_prev)`` is one method's choice for one target; ``candidates(method, B)`` all its free
+designs (the contract in ``twin.design.base``). ``auto`` takes the first of axis, field-ik, replace whose
+candidates are within tolerance. Fields are in the sensor frame, tesla.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from twin.clearance import Clearance
+from twin.design.auto import AutoMethod
+from twin.design.axis import AxisMethod
+from twin.design.base import Candidates, Design, choose
+from twin.design.field_ik import FieldIKMethod
+from twin.design.replace import ReplaceMethod
+from twin.errors import ConfigError
+from twin.field_task import FieldPolisher
+from twin.ik import PoseIK
+from twin.scan import distance_limits
+from twin.targets import pose_for_field
+
+METHODS = ("axis", "replace", "field-ik", "auto")
+
+
+class FieldDesigner:
+    def __init__(self, twin, ik: PoseIK | None = None):
+        self.twin = twin
+        self.ik = ik or PoseIK(twin)
+        self.checker = self.ik.checker
+        self.limits = distance_limits(twin)
+        self.sign = twin.setup.tool.sign
+        self.clearance = Clearance(twin.assembly)
+        self.polisher = FieldPolisher(twin)
+        self.methods = {m.name: m for m in (AxisMethod(self), FieldIKMethod(self), ReplaceMethod(self))}
+        self.methods["auto"] = AutoMethod(self)
+
+    # --- targets --------------------------------------------------------------------------------------------
+    def validate_target(self, B_sensor_T) -> np.ndarray:
+        B = np.asarray(B_sensor_T, float)
+        lo, hi = self.limits.field_range_T(self.twin.field)
+        if B.shape != (3,) or not np.all(np.isfinite(B)) or np.linalg.norm(B) == 0:
+            raise ConfigError(f"target field must be 3 finite components, not all zero; got {B * 1e3} mT")
+        if not lo <= np.linalg.norm(B) <= hi:
+            raise ConfigError(f"|B| = {np.linalg.norm(B) * 1e3:.3f} mT is outside what the magnet makes with its face "
+                              f"clear of the sensor: achievable {lo * 1e3:.3f}-{hi * 1e3:.1f} mT")
+        return B
+
+    def to_world(self, B_sensor):
+        return self.twin.sensor_rot @ B_sensor
+
+    def axis_target(self, B_sensor):
+        """The axis-aligned pose target for B (sensor frame): what every method starts from."""
+        return pose_for_field(B_sensor, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits,
+                              self.sign)
+
+    # --- designs from magnet poses ------------------------------------------------------------------------
+    def designs_at(self, method: str, B_target, Q) -> list[Design]:
+        """Designs of configurations Q (M, 6) for target B: their fields (one batched evaluation) and clearances;
+        each polished by the field task when the exact model says it misses the tolerance (dropped if that
+        fails)."""
+        if len(Q) == 0:
+            return []
+        fields = self.twin.states(np.asarray(Q)).B_sensor
+        out = []
+        for q, B in zip(Q, fields):
+            d = Design(method, True, np.asarray(q), B_target, B, None, self.clearance(q))
+            out.append(d if d.within_tolerance else self._polished(method, B_target, q))
+        return [d for d in out if d is not None]
+
+    def batch_designs(self, method, B_target, positions, axes, limit: int | None = None):
+        """Free branches of the magnet poses (positions, axes (M, 3)) as Designs (the first ``limit``), the number
+        of branches inside the planning range, and the colliding in-range ones as (pose index, q)."""
+        free, colliding, in_range = [], [], 0
+        for k, row in enumerate(self.ik.branches(positions, axes, reasons=False)):
+            for s in row:
+                if s.reason == "joint_limits":
+                    continue
+                in_range += 1
+                (free if s.free else colliding).append(s.q if s.free else (k, s.q))
+        return self.designs_at(method, B_target, free[:limit]), in_range, colliding
+
+    def free_designs(self, method, B_target, positions, axes, best_only: bool = False):
+        """(free Designs, the reason when there is none) for magnet poses, every branch tried."""
+        designs, in_range, colliding = self.batch_designs(method, B_target, positions, axes, 1 if best_only else None)
+        if designs:
+            return designs, None
+        if not in_range:
+            return [], "joint_limits" if len(self.ik.branches(positions, axes)[0]) else "out_of_reach"
+        if not colliding:  # free poses whose field the polish could not bring within tolerance
+            return [], "no_convergence"
+        report = self.checker.check(colliding[0][1])
+        return [], "self_collision" if all(c.self_collision for c in report.contacts) else "scene_collision"
+
+    def _polished(self, method, B_target, q) -> Design | None:
+        q2 = self.polisher.polish(q, self.to_world(B_target))
+        if q2 is None or not self.checker.is_free(q2):
+            return None
+        d = Design(method, True, q2, B_target, self.twin.state(q2).B_sensor, None, self.clearance(q2))
+        return d if d.within_tolerance else None
+
+    # --- the methods ----------------------------------------------------------------------------------------
+    def candidates(self, method: str, B_sensor_T) -> Candidates:
+        if method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        return self.methods[method].candidates(self.validate_target(B_sensor_T))
+
+    def design(self, method: str, B_sensor_T, q_prev=None) -> Design:
+        c = self.candidates(method, B_sensor_T)
+        d = choose(c, q_prev)
+        if method == "auto" and not d.method.startswith("auto:"):
+            d.method = f"auto:{d.method}"
+        return d
+
+    def axis(self, B_sensor_T, q_prev=None) -> Design:
+        return self.design("axis", B_sensor_T, q_prev)
+
+    def field_ik(self, B_sensor_T, q_prev=None) -> Design:
+        return self.design("field-ik", B_sensor_T, q_prev)
+
+    def replace(self, B_sensor_T, q_prev=None) -> Design:
+        return self.design("replace", B_sensor_T, q_prev)
+
+    def auto(self, B_sensor_T, q_prev=None) -> Design:
+        return self.design("auto", B_sensor_T, q_prev)
