@@ -1,6 +1,6 @@
 """The rosbridge subset pyniryo2 needs, on loopback (WebSocket, rosbridge v2 JSON), backed by a sim robot.
 
-What it serves (niryo-protocols.md section 3): ``/rosapi/get_param`` (hardware version), the topics
+What it serves (docs/bridge.md section 3): ``/rosapi/get_param`` (hardware version), the topics
 ``/joint_states``, ``/niryo_robot/robot_state``, ``/niryo_robot_hardware_interface/hardware_status``,
 ``/niryo_robot/learning_mode/state``, ``/niryo_robot/max_velocity_scaling_factor`` (published to subscribers at
 ``rate_hz``), the services calibrate_motors, learning_mode/activate, set_max_velocity_scaling_factor and

@@ -19,12 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from bridge.hall import HallError
+from bridge.motion import gated_path, send
 from bridge.robot import ConnectionLost, RobotError
 from bridge.runlog import LOG_NAME, RunLog, RunLogError, check_new_log, check_resumable, completed_waypoints
 from bridge.safety import SafetyGate, UnsafeMotion
 from twin.errors import MagtwinError
-from twin.ned2 import PLAN_STEP_RAD
-from twin.planning import densify, plan_path
 from twin.plans import Plan, check_setup, setup_fingerprint
 
 __all__ = ["LOG_NAME", "RunResult", "RunStopped", "Tolerances", "execute_plan"]
@@ -106,39 +105,50 @@ def _stop(robot) -> None:
 
 
 def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_state) -> None:
-    via = gate.check(robot.joints(), plan.segment_to(w.index).via, speed, where=f"to waypoint {w.index}")
-    for q in via:
-        robot.move_joints(q, speed)
-        if robot.collision_detected():
-            raise RunStopped(f"the robot's collision flag rose on the way to waypoint {w.index} ({w.label})")
+    where = f"on the way to waypoint {w.index} ({w.label})"
+    send(robot, gate.check(robot.joints(), plan.segment_to(w.index).via, speed, where=where), speed, where=where)
     robot.settle(tol.settle_s)
     q_meas = robot.joints()
     if on_state:
         on_state(q_meas)
-    err = float(np.max(np.abs(q_meas - w.q)))
     reading = hall.read(tol.hall_samples)
-    B_meas_mT, B_pred_mT = reading.B_T * 1e3, w.B_pred_T * 1e3
-    record = {"index": w.index, "label": w.label, "q_cmd": w.q.tolist(), "q_meas": q_meas.round(6).tolist(),
-              "tracking_error_rad": err, "B_pred_mT": B_pred_mT.round(6).tolist(),
-              "B_meas_mT": B_meas_mT.round(5).tolist(), "B_std_mT": (reading.std_T * 1e3).round(5).tolist(),
-              "hall_samples": reading.n, "saturated": reading.saturated, "target": w.target}
-    failure = _failed_check(w, err, reading, B_meas_mT, B_pred_mT, tol)
+    record = stop_record(w.index, w.label, w.q, q_meas, w.B_pred_T, reading, w.target)
+    failure = failed_check(f"waypoint {w.index}", record["tracking_error_rad"], reading, w.B_pred_T, tol)
     if failure:
         log.append({"type": "waypoint_failed", "reason": failure, **record})
         raise RunStopped(failure)
     log.append({"type": "waypoint", **record})
 
 
-def _failed_check(w, err, reading, B_meas_mT, B_pred_mT, tol: Tolerances) -> str | None:
-    if err > tol.tracking_rad:
-        return (f"tracking error {np.degrees(err):.2f} deg at waypoint {w.index} (tolerance "
+def stop_record(index: int, label: str, q_cmd, q_meas, B_pred_T, reading, target) -> dict:
+    """What the log keeps of one stop of the arm (mT and rad): commanded and measured joints, tracking error,
+    predicted and measured field (``reading`` None without a Hall sensor)."""
+    q_cmd, q_meas = np.asarray(q_cmd, float), np.asarray(q_meas, float)
+    record = {"index": index, "label": label, "q_cmd": q_cmd.tolist(), "q_meas": q_meas.round(6).tolist(),
+              "tracking_error_rad": float(np.max(np.abs(q_meas - q_cmd))),
+              "B_pred_mT": (np.asarray(B_pred_T) * 1e3).round(6).tolist(), "target": target}
+    if reading is not None:
+        record.update({"B_meas_mT": (reading.B_T * 1e3).round(5).tolist(),
+                       "B_std_mT": (reading.std_T * 1e3).round(5).tolist(), "hall_samples": reading.n,
+                       "saturated": reading.saturated})
+    return record
+
+
+def failed_check(where: str, err_rad: float, reading, B_pred_T, tol: Tolerances) -> str | None:
+    """Why a stop of the arm is not to be trusted (tracking, saturation, measured field off the prediction), or
+    None. ``reading`` None (no Hall sensor) checks the tracking only."""
+    if err_rad > tol.tracking_rad:
+        return (f"tracking error {np.degrees(err_rad):.2f} deg at {where} (tolerance "
                 f"{np.degrees(tol.tracking_rad):.2f} deg)")
+    if reading is None:
+        return None
     if reading.saturated:
-        return f"Hall sensor saturated at waypoint {w.index}: the magnet is too close"
+        return f"Hall sensor saturated at {where}: the magnet is too close"
+    B_meas_mT, B_pred_mT = reading.B_T * 1e3, np.asarray(B_pred_T) * 1e3
     miss = float(np.linalg.norm(B_meas_mT - B_pred_mT))
     if not miss <= tol.field_mT + tol.field_fraction * np.linalg.norm(B_pred_mT):  # NaN fails too
         return (f"measured field {np.round(B_meas_mT, 3).tolist()} mT is {miss:.2f} mT off the prediction at "
-                f"waypoint {w.index}: is the sample or the magnet where the twin thinks?")
+                f"{where}: is the sample or the magnet where the twin thinks?")
     return None
 
 
@@ -147,10 +157,6 @@ def _return_to(twin, robot, gate, q_target, speed, log) -> None:
     q_now = robot.joints()
     if np.max(np.abs(q_now - q_target)) < 1e-3:
         return
-    result = plan_path(gate.checker, twin.planning_range, q_now, q_target)
-    if not result.ok:
-        raise RunStopped(f"cannot plan a path to the run's starting waypoint: {result.reason}")
-    via = gate.check(q_now, densify(result.path, PLAN_STEP_RAD)[1:], speed, where="move to the start")
-    for q in via:
-        robot.move_joints(q, speed)
+    where = "to the run's starting waypoint"
+    send(robot, gated_path(twin, gate, q_now, q_target, speed, where=where), speed, where=where)
     log.append({"type": "returned", "to": q_target.tolist()})

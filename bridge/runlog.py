@@ -1,4 +1,4 @@
-"""Run logs: JSON Lines, append-only, one record per line, flushed and fsynced per record.
+"""Run logs (docs/bridge.md section 5): JSON Lines, append-only, one record per line, fsynced per record.
 
 A crash (even kill -9) can leave at most one incomplete last line, which readers ignore; every complete line
 is a complete record. Records, each with ``type`` and ``t_unix``:

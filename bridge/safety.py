@@ -1,4 +1,4 @@
-"""The safety gate: nothing reaches the arm that the twin has not validated.
+"""The safety gate: nothing reaches the arm that the twin has not validated (docs/bridge.md section 4).
 
 A motion (from the arm's current joints through a list of via-points) passes only if
 * every value is a finite number and there are six joints;
@@ -40,6 +40,18 @@ class SafetyGate:
     def _refuse(self, reason: str):
         self.refused += 1
         raise UnsafeMotion(reason)
+
+    def allows(self, q_from, via, speed: float = 0.3) -> bool:
+        """Whether ``check`` would pass this motion: for a caller choosing between motions before it commands
+        one (a refusal here is not counted; the chosen motion still goes through ``check``)."""
+        refused = self.refused
+        try:
+            self.check(q_from, via, speed)
+            return True
+        except UnsafeMotion:
+            return False
+        finally:
+            self.refused = refused
 
     def check(self, q_from, via, speed: float = 0.3, where: str = "") -> np.ndarray:
         """The validated via-points (M, 6), or UnsafeMotion."""

@@ -12,7 +12,6 @@ from __future__ import annotations
 import threading
 import time
 
-import mujoco
 import numpy as np
 
 from bridge.robot import RobotError, RobotLink
@@ -20,6 +19,9 @@ from twin.collision import CollisionChecker
 from twin.model import build_model
 from twin.ned2 import ACCELERATION_LIMITS, JOINTS, VELOCITY_LIMITS
 from twin.planning import time_parameterize
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 SETTLE_S = 0.3
 

@@ -1,4 +1,4 @@
-"""Calibration of the twin against Hall-sensor readings (seed paper Fig. 2A, physics.md section 6 model 3).
+"""Calibration of the twin against Hall-sensor readings (seed paper Fig. 2A; docs/calibration.md).
 
 Data: joint configurations q_i (the arm's own, exact up to repeatability) and Hall readings b_i (sensor frame).
 Model, with the magnet poses from the twin's forward kinematics:
@@ -107,6 +107,11 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
     fit = least_squares(residuals, x0[idx] / scales[idx], method="lm", xtol=1e-12, ftol=1e-12)
     x = x0.copy()
     x[idx] = fit.x * scales[idx]
+    return _calibration(fit, x, idx, scales, with_gain, before, len(Q))
+
+
+def _calibration(fit, x, idx, scales, with_gain: bool, before: float, n: int) -> HallCalibration:
+    """Values, sigmas, correlations and warnings of a finished least-squares fit."""
     r = fit.fun * 1e-4
     dof = max(1, r.size - len(idx))
     s2 = float(np.sum(r**2) / dof)
@@ -130,11 +135,11 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
     if with_gain:
         warnings.append("with a gain matrix the sensor rotation offset is absorbed into K (rot_* fixed at 0)")
     warnings += _implausible(x)
-    values = {n: float(x[i]) for i, n in enumerate(names)}
-    sigmas = {n: 0.0 for n in names}
+    values = {n_: float(x[i]) for i, n_ in enumerate(names)}
+    sigmas = {n_: 0.0 for n_ in names}
     sigmas.update({free_names[k]: float(sig[k]) for k in range(len(idx))})
     return HallCalibration(values, sigmas, corr, cond, before, float(np.sqrt(np.mean(r**2))), r.reshape(-1, 3),
-                           len(Q), np.eye(3) + x[10:19].reshape(3, 3) if with_gain else None, warnings)
+                           n, np.eye(3) + x[10:19].reshape(3, 3) if with_gain else None, warnings)
 
 
 def predicted_sigmas(twin, Q, hall: HallModel = HallModel()) -> dict[str, float]:

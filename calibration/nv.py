@@ -4,7 +4,7 @@
 
 Basis |+1>, |0>, |-1>. Levels by ``numpy.linalg.eigh`` on stacks of 3x3 matrices; lines nu1 = l1 - l0,
 nu2 = l2 - l0 (l0 the ms=0-like level, lowest below the level anticrossing, |B| < ~100 mT).
-Closed forms (physics.md section 2, after Balasubramanian et al., Nature 455, 648 (2008)) invert the lines:
+Closed forms (docs/nv.md section 3, after Balasubramanian et al., Nature 455, 648 (2008)) invert the lines:
 |B| exactly with Pi; the polar angle theta, B_par and B_perp for Pi = 0.
 SI inside: B in T, frequencies in Hz.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-GAMMA_HZ_PER_T = 28.03e9  # project default (physics.md section 1)
+GAMMA_HZ_PER_T = 28.03e9  # project default (docs/nv.md section 1)
 D_HZ = 2.870e9
 PAPER_D_HZ = 2.8704e9
 PAPER_PI_HZ = 1.8515e6
@@ -83,7 +83,7 @@ def parallel_perpendicular(nu1, nu2, D=D_HZ, gamma=GAMMA_HZ_PER_T):
 
 # --- ODMR spectra -------------------------------------------------------------------------------------------
 
-CONTRAST_BC_T = 13e-3  # fitted approximation of the Tetienne rate model (physics.md section 2)
+CONTRAST_BC_T = 13e-3  # fitted approximation of the NV's rate model (docs/nv.md section 5)
 
 
 def contrast(B_perp_T, C0=0.25):

@@ -1,4 +1,5 @@
-"""NV orientation from ODMR lines measured at known field vectors (seed paper Methods, Fig. 4F-G).
+"""NV orientation from ODMR lines measured at known field vectors (seed paper Methods, Fig. 4F-G; docs/nv.md
+section 4).
 
 Unknowns: the NV axis n(alpha_y, alpha_z) (same convention as the targeting n), and a field scale.
 Two methods:

@@ -1,4 +1,4 @@
-"""Two-Lorentzian fit of an ODMR spectrum: the two lines with standard errors."""
+"""Two-Lorentzian fit of an ODMR spectrum: the two lines with standard errors (docs/nv.md section 5)."""
 from __future__ import annotations
 
 from dataclasses import dataclass

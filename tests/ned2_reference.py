@@ -1,19 +1,23 @@
 """Independent references for the Ned2 model, used by the tests only.
 
-* ``urdf_chain_fk``: forward kinematics written out from the URDF joint table (ned2/README.md section 3),
+* ``urdf_chain_fk``: forward kinematics written out from the URDF joint table (docs/ned2.md section 2),
   in plain numpy, sharing no code with the package.
-* ``load_official_urdf``: the official xacro from ``../shared/reference/ned2`` expanded (the file has no macros:
+* ``load_official_urdf``: the official xacro from the folder ``REF`` names, expanded (the file has no macros:
   inline the properties, evaluate ``${...}``, drop the ``xacro:`` elements) and loaded into MuJoCo.
 """
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ned2"
-REF_REASON = "Ned2 reference folder ../shared/reference/ned2 not present; URDF cross-check skipped"
+# Niryo's official description (BSD-3), never part of this repository: MAGTWIN_NED2_REFERENCE names a folder
+# holding niryo_ned2.urdf.xacro and the STLs; the tests that need it skip without it.
+REF = Path(os.environ.get("MAGTWIN_NED2_REFERENCE",
+                          Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ned2"))
+REF_REASON = "Ned2 reference folder (MAGTWIN_NED2_REFERENCE) not present; URDF cross-check skipped"
 
 # (xyz, rpy) of joint_1..joint_6 and of hand_tool_joint, copied from the URDF table; every axis is local z.
 URDF_JOINTS = [

@@ -26,7 +26,7 @@ def random_directions(rng, n):
 
 
 def on_axis_closed_form(z, J, Ro, Ri, L):
-    """physics.md section 5: axial field a distance z in front of the near face of a (hollow) cylinder."""
+    """docs/field.md section 6: axial field a distance z in front of the near face of a (hollow) cylinder."""
     def term(R):
         return (z + L) / np.sqrt((z + L) ** 2 + R**2) - z / np.sqrt(z**2 + R**2)
     return J / 2 * (term(Ro) - (term(Ri) if Ri > 0 else 0))

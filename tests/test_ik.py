@@ -51,3 +51,58 @@ def test_every_failure_has_a_reason():
     failed = [p for p in res.points if not p.reachable]
     assert failed, "this sensor position should leave some poses unreachable"
     assert all(p.reason in REASONS for p in failed)
+
+
+def _scene_distances(twin, q) -> np.ndarray:
+    """Every robot-scene geom distance (m) at q by mj_geomDistance: a second method beside the contact check."""
+    import mujoco
+
+    m, a = twin.model, twin.assembly
+    d = mujoco.MjData(m)
+    d.qpos[a.joint_qpos] = q
+    mujoco.mj_kinematics(m, d)
+    fromto = np.zeros(6)
+    base = m.body("base_link").id
+    moving = [g for g in a.robot_geoms if m.geom_bodyid[g] != base]  # the base stands on the table by design
+    pairs = [(g1, g2) for g1 in moving for g2 in a.scene_geoms
+             if (m.geom_contype[g1] & m.geom_conaffinity[g2]) or (m.geom_contype[g2] & m.geom_conaffinity[g1])]
+    return np.array([mujoco.mj_geomDistance(m, d, int(g1), int(g2), 0.5, fromto) for g1, g2 in pairs])
+
+
+def test_ik_json_lists_every_branch_with_a_reason_checked_against_mujoco(tmp_path):
+    """`magtwin ik --targets CSV --json`: one list per row, every branch {q_rad, free, reason}; the statuses
+    agree with MuJoCo's own joint ranges and geom distances."""
+    import json
+    import subprocess
+    import sys
+
+    t = Twin(Setup(scene="confocal"))
+    reachable = t.state(np.array([0.3, 0.2, -0.4, 0.2, -1.0, 0.0]))
+    rows = [(reachable.magnet_pos, reachable.magnet_axis), (np.array([0.25, 0.0, -0.03]), np.array([0, 0, -1.0])),
+            (np.array([2.0, 0.0, 0.3]), np.array([1.0, 0, 0]))]
+    csv = tmp_path / "targets.csv"
+    csv.write_text("x_mm,y_mm,z_mm,ax,ay,az\n" + "".join(
+        ",".join(repr(float(v)) for v in (*(p * 1e3), *a)) + "\n" for p, a in rows))
+    out = subprocess.run([sys.executable, "-m", "magtwin", "ik", "--scene", "confocal", "--targets", str(csv), "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert len(result) == 3 and len(result[0]) >= 2 and len(result[1]) >= 1 and result[2] == []
+    assert any(b["free"] for b in result[0]) and not any(b["free"] for b in result[1])  # row 1 is in the table
+    assert {b["reason"] for b in result[1]} >= {"scene_collision", "joint_limits"}
+    lo, hi = t.model.jnt_range[[t.model.joint(f"joint_{i}").id for i in range(1, 7)]].T
+    margin = t.setup.margin_m
+    for row in result[:2]:
+        for b in row:
+            q = np.array(b["q_rad"])
+            assert q.shape == (6,) and (b["reason"] is None) == b["free"]
+            inside = np.all((q >= lo + 0.005) & (q <= hi - 0.005))
+            if b["reason"] == "joint_limits":
+                assert not inside
+                continue
+            assert inside
+            nearest = _scene_distances(t, q).min()
+            if b["free"]:
+                assert nearest >= margin - 1e-6
+            elif b["reason"] == "scene_collision":
+                assert nearest < margin + 1e-6

@@ -14,7 +14,7 @@ def random_fields(rng, n, lo=5e-3, hi=80e-3):
 
 
 def test_hamiltonian_is_hermitian_with_the_characteristic_polynomial(rng):
-    """det(l - H) = l^3 - 2D l^2 + (D^2 - E^2 - b^2) l + b^2 sin^2 theta (D - E cos 2 phi) (physics.md)."""
+    """det(l - H) = l^3 - 2D l^2 + (D^2 - E^2 - b^2) l + b^2 sin^2 theta (D - E cos 2 phi) (docs/nv.md section 2)."""
     D, E, g = 2.87e9, 4e6, 28.03e9
     B = random_fields(rng, 50)
     H = hamiltonian(B, D, E, g)

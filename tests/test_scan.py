@@ -90,3 +90,29 @@ def test_grid_refuses_angles_outside_their_range():
     with pytest.raises(ConfigError, match=r"outside the allowed \[-90, 90\] deg"):
         grid(0, 100, 10, "alpha_y")
     assert len(grid(-180, 180, 90, "alpha_z")) == 5
+
+
+def test_a_scan_is_the_same_on_any_number_of_workers(monkeypatch):
+    """Candidates on two worker processes, chosen in one pass, give exactly the one-process scan (and the
+    sequential solve from each previous pose)."""
+    import twin.scan as scan
+    from twin import Setup, Twin
+    from twin.ik import PoseIK
+
+    t = Twin(Setup(scene="confocal"))
+    ay, az = grid(0, 90, 15, "alpha_y"), grid(0, 90, 15, "alpha_z")
+    one = run_scan(t, field_T=5e-3, alpha_y=ay, alpha_z=az, workers=1)
+    monkeypatch.setattr(scan, "PARALLEL_MIN_TARGETS", 4)
+    two = run_scan(t, field_T=5e-3, alpha_y=ay, alpha_z=az, workers=2)
+    assert [p.reason for p in one.points] == [p.reason for p in two.points]
+    assert 0 < sum(p.reachable for p in one.points) < len(one.points)  # some collide in this scene
+    for a, b in zip(one.points, two.points):
+        np.testing.assert_array_equal(a.q, b.q)
+    ik, q_prev = PoseIK(t), None
+    for p in one.points:
+        target = scan.PoseTarget(t.sensor_pos, p.alpha_y, p.alpha_z, p.distance_m)
+        sol = ik.solve(target.magnet_position, target.axis, q_start=q_prev)
+        assert sol.ok == p.reachable and sol.reason == p.reason
+        if sol.ok:
+            np.testing.assert_allclose(sol.q, p.q, atol=1e-12)
+            q_prev = sol.q

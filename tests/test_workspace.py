@@ -28,7 +28,7 @@ def test_reachable_volume_is_bounded_by_the_reach_sphere(twin):
 
 
 def test_dexterity_counts_exactly_what_ik_reaches(twin):
-    ik = PoseIK(twin, random_seeds=0, max_iterations=40)
+    ik = PoseIK(twin)
     dirs = fibonacci_sphere(8)
     r = 0.1
     d = dexterity_at(ik, twin.sensor_pos, r, dirs)
@@ -40,8 +40,22 @@ def test_dexterity_counts_exactly_what_ik_reaches(twin):
 
 
 def test_dexterity_slice_covers_the_reach_disc(twin):
-    ik = PoseIK(twin, random_seeds=0, max_iterations=30)
+    ik = PoseIK(twin)
     s = dexterity_slice(twin, 0.1, 0.1, spacing_m=0.3, n_directions=4, ik=ik)
     evaluated = ~np.isnan(s.dexterity)
     assert evaluated.sum() >= 9
     assert np.nanmax(s.dexterity) > 0
+
+
+def test_the_workspace_is_the_same_on_any_number_of_workers(twin, monkeypatch):
+    import twin.workspace as ws
+
+    monkeypatch.setattr(ws, "CHUNK", 500)
+    monkeypatch.setattr(ws, "MIN_CHUNKS_PER_WORKER", 1)
+    monkeypatch.setattr(ws, "MIN_CELLS_PER_WORKER", 1)
+    one = reachable_volume(twin, 0.1, n_samples=2000, workers=1)
+    two = reachable_volume(twin, 0.1, n_samples=2000, workers=2)
+    np.testing.assert_array_equal(one.counts, two.counts)
+    s1 = dexterity_slice(twin, 0.1, 0.1, spacing_m=0.3, n_directions=4, workers=1)
+    s2 = dexterity_slice(twin, 0.1, 0.1, spacing_m=0.3, n_directions=4, workers=2)
+    np.testing.assert_array_equal(s1.dexterity, s2.dexterity)

@@ -108,106 +108,198 @@ def collision_rate_confocal() -> dict:
     return collision_rate(scene="confocal")
 
 
-def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
-    """200 random pairs of free configurations in the confocal scene, planned by each planner (in process,
-    with simplification and dense re-validation). Baseline: the bare collision checks the problems need
-    (straight-line validity of each pair), to put the times in scale."""
-    from twin import CollisionChecker, Setup, Twin
-    from twin.planning import PLANNERS, first_collision, plan_path
-
-    twin = Twin(Setup(scene="confocal"))
-    checker = CollisionChecker(twin.assembly)
-    rng = np.random.default_rng(7)
-    lo, hi = twin.planning_range.T
+def _free_pairs(checker, joint_range, n, seed):
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(joint_range).T
     configs = []
     while len(configs) < 2 * n:
         q = rng.uniform(lo, hi)
         if checker.is_free(q):
             configs.append(q)
-    pairs = list(zip(configs[::2], configs[1::2]))
-    t0 = time.perf_counter()
+    return list(zip(configs[::2], configs[1::2]))
+
+
+def _plan_stats(checker, joint_range, pairs, straight, planner, timeout_s) -> dict:
+    from twin.planning import first_collision, plan_path
+
+    ms, ok = [], 0
+    for a, b in pairs:
+        r = plan_path(checker, joint_range, a, b, planner, timeout_s)
+        ms.append(r.planning_time_s * 1e3)
+        valid = r.ok and first_collision(checker, r.path) is None  # checked again here, outside the timing
+        ok += valid and r.planning_time_s <= timeout_s
+    ms = np.array(ms)
+    hard = ms[~straight]
+    return {"planner": planner, "success_rate": ok / len(pairs), "median_ms": float(np.median(ms)),
+            "p95_ms": float(np.percentile(ms, 95)),
+            "median_ms_when_the_straight_line_collides": float(np.median(hard)),
+            "p95_ms_when_the_straight_line_collides": float(np.percentile(hard, 95)), "max_ms": float(ms.max())}
+
+
+def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
+    """200 random pairs of free configurations in the confocal scene, planned by each planner in process, the
+    time including dense re-validation. ``default`` is the planner ``magtwin plan`` uses (the scene's roadmap)
+    from a cold cache (its build timed apart); ``default_warm`` the same roadmap on 200 new pairs after these
+    (what a session that has planned before sees); RRTConnect and LBKPIECE1 on the same pairs are the baseline."""
+    import tempfile
+
+    from twin import CollisionChecker, Setup, Twin
+    from twin import planning
+    from twin.planning import DEFAULT_PLANNER, first_collision
+
+    twin = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(twin.assembly)
+    pairs = _free_pairs(checker, twin.planning_range, n, 7)
     straight = np.array([first_collision(checker, np.stack(p)) is None for p in pairs])
-    straight_ms = (time.perf_counter() - t0) / n * 1e3
-    out = {"n": n, "timeout_s": timeout_s, "straight_line_free": int(straight.sum()),
-           "straight_line_check_mean_ms": straight_ms}
-    for planner in PLANNERS:
-        ms, ok = [], 0
-        for a, b in pairs:
-            r = plan_path(checker, twin.planning_range, a, b, planner, timeout_s)
-            ms.append(r.planning_time_s * 1e3)
-            ok += r.ok and r.planning_time_s <= timeout_s * 1.05
-        ms = np.array(ms)
-        out[planner] = {"success_rate": ok / n, "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-                        "median_ms_when_the_straight_line_collides": float(np.median(ms[~straight]))}
+    out = {"n": n, "timeout_s": timeout_s, "straight_line_free": int(straight.sum())}
+    with tempfile.TemporaryDirectory() as home:
+        old = os.environ.get("MAGTWIN_HOME")
+        os.environ["MAGTWIN_HOME"] = home
+        planning._ROADMAPS.clear()
+        try:
+            t0 = time.perf_counter()
+            planning.roadmap_for(checker, twin.planning_range)
+            out["roadmap_build_s"] = time.perf_counter() - t0
+            out["default"] = _plan_stats(checker, twin.planning_range, pairs, straight, DEFAULT_PLANNER, timeout_s)
+            more = _free_pairs(checker, twin.planning_range, n, 8)
+            more_straight = np.array([first_collision(checker, np.stack(p)) is None for p in more])
+            out["default_warm"] = _plan_stats(checker, twin.planning_range, more, more_straight, DEFAULT_PLANNER,
+                                              timeout_s)
+        finally:
+            planning._ROADMAPS.clear()
+            if old is None:
+                os.environ.pop("MAGTWIN_HOME", None)
+            else:
+                os.environ["MAGTWIN_HOME"] = old
+    for planner in ("RRTConnect", "LBKPIECE1"):
+        out[planner] = _plan_stats(checker, twin.planning_range, pairs, straight, planner, timeout_s)
+    base = out["RRTConnect"]["median_ms_when_the_straight_line_collides"]
+    out["default"]["ratio_to_RRTConnect"] = base / out["default"]["median_ms_when_the_straight_line_collides"]
     return out
 
 
 def _fk_targets(twin, checker, n, seed=0):
     """Targets made by FK of random collision-free configurations inside the planning range (the joint range
-    less the safety gate's margin): reachable by construction."""
+    less the safety gate's margin): reachable by construction. Returns (configurations, centres, axes)."""
     rng = np.random.default_rng(seed)
     lo, hi = twin.planning_range.T
-    out = []
-    while len(out) < n:
+    Q = []
+    while len(Q) < n:
         q = rng.uniform(lo, hi)
         if checker.is_free(q):
-            s = twin.state(q)
-            out.append((s.magnet_pos, s.magnet_axis))
-    return out
+            Q.append(q)
+    states = twin.states(np.array(Q))
+    return np.array(Q), states.magnet_pos, states.magnet_rot[:, :, 0]
 
 
-def _bare_mink_solve(twin, target_pos, target_axis, iterations=60):
-    """Baseline: mink alone, one seed (home), same tasks and tolerance, no collision re-check."""
-    import mink
+class _MinkPoseIK:
+    """Today's path before the closed form, kept here as the baseline: mink descents (position task and
+    AxisAlignTask under ConfigurationLimit, full Gauss-Newton steps) from the start, home, seven postures facing
+    the target and 16 random seeds, the first converged one (1e-5 m, 1e-5 rad) that is collision-free wins."""
 
-    from twin.ned2 import HOME
-    from twin.model import MAGNET_SITE
+    POSTURES = np.array([[0, 0.0, 0.0, 0, -1.0, 0], [0, -0.6, 0.3, 0, -1.2, 0], [0, 0.3, -0.8, 0, -0.5, 0],
+                         [0, -0.3, -0.3, 1.2, -1.0, -1.0], [0, -0.3, -0.3, -1.2, -1.0, 1.0],
+                         [0, -0.9, 0.9, 0, -1.5, 0], [0, 0.4, 0.6, 0, 1.2, 0]])
 
-    cfg = mink.Configuration(twin.model, HOME.copy())
-    pos = mink.FrameTask(MAGNET_SITE, "site", position_cost=1.0, orientation_cost=0.0)
-    axis = mink.AxisAlignTask(MAGNET_SITE, "site", axis=(1.0, 0.0, 0.0), cost=1.0)
-    pos.set_target(mink.SE3.from_translation(target_pos))
-    axis.set_target(target_axis)
-    limits = [mink.ConfigurationLimit(twin.model)]
-    sid = twin.assembly.magnet_site
-    for _ in range(iterations):
-        v = mink.solve_ik(cfg, [pos, axis], dt=1.0, solver="daqp", damping=1e-6, limits=limits)
-        cfg.integrate_inplace(v, 1.0)
-        a = cfg.data.site_xmat[sid].reshape(3, 3)[:, 0]
-        if np.linalg.norm(cfg.data.site_xpos[sid] - target_pos) < 1e-5 and np.arccos(min(1.0, a @ target_axis)) < 1e-5:
-            return True
-    return False
+    def __init__(self, twin, checker):
+        import mink
+
+        from twin.model import MAGNET_SITE
+        from twin.ned2 import PLANNING_LIMIT_MARGIN_RAD
+
+        self.twin, self.checker, self.mink = twin, checker, mink
+        self.cfg = mink.Configuration(twin.model)
+        self.pos = mink.FrameTask(MAGNET_SITE, "site", position_cost=1.0, orientation_cost=0.0)
+        self.axis = mink.AxisAlignTask(MAGNET_SITE, "site", axis=(1.0, 0.0, 0.0), cost=1.0)
+        self.limits = [mink.ConfigurationLimit(twin.model, gain=0.95, min_distance_from_limits=PLANNING_LIMIT_MARGIN_RAD)]
+        self.rng = np.random.default_rng(0)
+
+    def solve(self, p, a) -> bool:
+        from twin.ned2 import HOME
+
+        self.pos.set_target(self.mink.SE3.from_translation(p))
+        self.axis.set_target(a)
+        lo, hi = self.twin.planning_range.T
+        postures = self.POSTURES.copy()
+        postures[:, 0] = np.arctan2(p[1], p[0])
+        site, adr = self.twin.assembly.magnet_site, self.twin.assembly.joint_qpos
+        for seed in [HOME, *postures, *self.rng.uniform(lo, hi, size=(16, 6))]:
+            q = self.cfg.q.copy()
+            q[adr] = np.clip(seed, lo, hi)
+            self.cfg.update(q)
+            for _ in range(60):
+                v = self.mink.solve_ik(self.cfg, [self.pos, self.axis], dt=1.0, solver="daqp", damping=1e-6,
+                                       limits=self.limits)
+                self.cfg.integrate_inplace(v, 1.0)
+                d = self.cfg.data
+                x = d.site_xmat[site].reshape(3, 3)[:, 0]
+                if np.linalg.norm(d.site_xpos[site] - p) < 1e-5 and np.arccos(min(1.0, x @ a)) < 1e-5:
+                    if self.checker.is_free(np.clip(self.cfg.q[adr], lo, hi)):
+                        return True
+                    break
+        return False
 
 
-def ik_success(n: int = 1000) -> dict:
-    """Pose IK (multi-seed, collision re-checked) on n FK-made targets vs bare single-seed mink."""
+def _per_target_ms(fn, targets) -> np.ndarray:
+    times = []
+    for t in targets:
+        t0 = time.perf_counter()
+        fn(*t)
+        times.append(time.perf_counter() - t0)
+    return np.array(times) * 1e3
+
+
+def ik_success(n: int = 1000, n_batch: int = 10_000) -> dict:
+    """The closed-form magnet-pose IK on n FK-made targets: every branch with the joint limits applied (success:
+    the original configuration is among them), then with the collision filtering, then the chosen pose; a
+    batch of n_batch targets; and today's path before it (multi-seed mink) on the same targets."""
     from twin import CollisionChecker, Twin
     from twin.ik import PoseIK
 
     twin = Twin()
-    ik = PoseIK(twin)
-    targets = _fk_targets(twin, CollisionChecker(twin.assembly), n)
-    times, ok = [], 0
-    for p, a in targets:
+    checker = CollisionChecker(twin.assembly)
+    ik = PoseIK(twin, checker)
+    Q, centres, axes = _fk_targets(twin, checker, n)
+    rng = twin.planning_range
+
+    def branches(p, a):
+        b = ik.analytic.solve(p, a)
+        return b.q[b.in_range(rng)]
+
+    ms = _per_target_ms(branches, zip(centres, axes))
+    found = 0
+    for q, p, a in zip(Q, centres, axes):
+        d = np.abs((branches(p, a)[:, :5] - q[:5] + np.pi) % (2 * np.pi) - np.pi)
+        found += bool(len(d)) and d.max(axis=1).min() < 1e-6
+    filtered = _per_target_ms(lambda p, a: ik.branches(p[None], a[None], reasons=False), zip(centres, axes))
+    chosen = _per_target_ms(ik.solve, zip(centres, axes))
+    lo, hi = rng.T
+    Qb = np.random.default_rng(1).uniform(lo, hi, size=(n_batch, 6))
+    pb, ab = ik.analytic.forward(Qb)
+    t0 = time.perf_counter()
+    ik.analytic.solve(pb, ab).in_range(rng)
+    batch_s = time.perf_counter() - t0
+    mink_ik = _MinkPoseIK(twin, checker)
+    mink_ok, mink_times = 0, []
+    for p, a in zip(centres, axes):
         t0 = time.perf_counter()
-        ok += ik.solve(p, a).ok
-        times.append(time.perf_counter() - t0)
-    bare_times, bare_ok = [], 0
-    for p, a in targets:
-        t0 = time.perf_counter()
-        bare_ok += _bare_mink_solve(twin, p, a)
-        bare_times.append(time.perf_counter() - t0)
-    ms = np.array(times) * 1e3
-    bare_ms = np.array(bare_times) * 1e3
-    return {"n": n, "success_rate": ok / n, "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-            "bare_success_rate": bare_ok / n, "bare_median_ms": float(np.median(bare_ms)),
-            "bare_p95_ms": float(np.percentile(bare_ms, 95)), "ratio": float(np.median(bare_ms) / np.median(ms))}
+        mink_ok += mink_ik.solve(p, a)
+        mink_times.append(time.perf_counter() - t0)
+    mink_ms = np.array(mink_times) * 1e3
+    return {"n": n, "success_rate": found / n, "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+            "batch_targets_per_s": n_batch / batch_s, "batch_n": n_batch,
+            "with_collision_filtering": {"median_ms": float(np.median(filtered)),
+                                         "p95_ms": float(np.percentile(filtered, 95))},
+            "chosen_pose": {"median_ms": float(np.median(chosen)), "p95_ms": float(np.percentile(chosen, 95))},
+            "mink_path": {"success_rate": mink_ok / n, "median_ms": float(np.median(mink_ms)),
+                          "p95_ms": float(np.percentile(mink_ms, 95))},
+            "ratio": float(np.median(mink_ms) / np.median(chosen))}
 
 
 def scan_time(step_deg: float = 5.0) -> dict:
-    """A 19 x 19 octant scan at 5 mT end to end (targets, IK, collision checks, field) vs the bare mink IK of
-    the same poses from one seed."""
-    from twin import Twin
+    """A 19 x 19 octant scan at 5 mT end to end (targets, IK, collision checks, field) vs the multi-seed mink
+    IK of the same poses (today's path before the closed form)."""
+    from twin import CollisionChecker, Twin
     from twin.scan import grid, run_scan
     from twin.targets import PoseTarget
 
@@ -218,35 +310,94 @@ def scan_time(step_deg: float = 5.0) -> dict:
     t_twin = time.perf_counter() - t0
     n = len(result.points)
     r = result.points[0].distance_m
+    mink_ik = _MinkPoseIK(twin, CollisionChecker(twin.assembly))
     t0 = time.perf_counter()
     for p in result.points:
         target = PoseTarget(twin.sensor_pos, p.alpha_y, p.alpha_z, r)
-        _bare_mink_solve(twin, target.magnet_position, target.axis)
+        mink_ik.solve(target.magnet_position, target.axis)
     t_bare = time.perf_counter() - t0
-    return {"n": n, "twin_poses_per_s": n / t_twin, "bare_poses_per_s": n / t_bare, "ratio": t_bare / t_twin,
-            "n_reachable": result.summary()["n_reachable"]}
+    return {"n": n, "seconds": t_twin, "twin_poses_per_s": n / t_twin, "mink_poses_per_s": n / t_bare,
+            "ratio": t_bare / t_twin, "n_reachable": result.summary()["n_reachable"]}
+
+
+def _straight_down_sensor(twin) -> np.ndarray:
+    """5 mT along world -z, in the sensor frame the designer takes."""
+    return twin.sensor_rot.T @ np.array([0.0, 0.0, -5e-3])
 
 
 def design_time(n: int = 12) -> dict:
-    """Seconds per target for each design method on n octant targets in the confocal scene; baseline: the
-    plain axis-aligned pose IK of the same targets (what the paper's pipeline starts from)."""
+    """Seconds per target for each design method on n random octant targets and the field straight down in the
+    confocal scene (the axis method, the plain axis-aligned pose IK, is the baseline), and ``full_20mT``: the
+    whole confocal sphere at 20 mT on a 30-degree grid, designed end to end, with a reason for every miss."""
     from twin import Setup, Twin
     from twin.design import FieldDesigner
+    from twin.design_run import run_design
     from twin.targets import direction
+    from twin.scan import grid
 
     twin = Twin(Setup(scene="confocal"))
     fd = FieldDesigner(twin)
     rng = np.random.default_rng(3)
-    targets = [5e-3 * direction(*rng.uniform(0, np.pi / 2, 2)) for _ in range(n)]
-    out = {"n": n, "scene": "confocal"}
+    targets = [5e-3 * direction(*rng.uniform(0, np.pi / 2, 2)) for _ in range(n)] + [_straight_down_sensor(twin)]
+    out = {"n": len(targets), "scene": "confocal"}
     for method in ("axis", "replace", "field-ik", "auto"):
         times, ok = [], 0
         for B in targets:
             t0 = time.perf_counter()
             ok += fd.design(method, B).within_tolerance
             times.append(time.perf_counter() - t0)
-        out[method] = {"median_s": float(np.median(times)), "max_s": float(np.max(times)), "within_tolerance": ok / n}
+        out[method] = {"median_s": float(np.median(times)), "max_s": float(np.max(times)),
+                       "straight_down_s": times[-1], "within_tolerance": ok / len(targets)}
+    ay, az = grid(-90, 90, 30, "alpha_y"), grid(-180, 150, 30, "alpha_z")
+    seconds = {}
+    for workers in (None, 1):  # all cores, then one
+        t0 = time.perf_counter()
+        res = run_design(twin, 20e-3, ay, az, workers=workers)
+        seconds[workers] = time.perf_counter() - t0
+    misses = [p.chosen.reason for p in res.points if not p.covered(p.chosen)]
+    kinds = [_reason_kind(r) for r in misses]
+    out["full_20mT"] = {"n": len(res.points), "seconds": seconds[None], "workers": os.cpu_count(),
+                        "seconds_1_worker": seconds[1], "coverage": res.summary()["coverage"]["auto"],
+                        "misses": len(misses), "misses_without_a_reason": sum(not r for r in misses),
+                        "reasons": {k: kinds.count(k) for k in sorted(set(kinds))}}
     return out
+
+
+def _reason_kind(reason: str | None) -> str:
+    """'axis: axis pose: joint_limits; field-ik: no free solution: 660 placements ...; replace: no free displaced
+    pose among 43 tried' -> 'axis pose joint_limits; no free solution; no free displaced pose among N tried'."""
+    import re
+
+    if not reason:
+        return "none"
+    parts = [p.split(":", 1)[-1].strip() for p in reason.split("; ") if ":" in p]
+    return "; ".join(re.sub(r"\d+", "N", re.sub(r":.*", "", re.sub(r"^axis pose: ", "axis pose ", p))) for p in parts)
+
+
+def _design_cli_seconds(workers: int, out_dir: str) -> tuple[float, dict]:
+    import subprocess
+
+    cmd = [sys.executable, "-m", "magtwin", "design", "--scene", "confocal", "--sphere", "octant", "--step-deg", "10",
+           "--workers", str(workers), "--json", "--out", out_dir]
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    return time.perf_counter() - t0, json.loads(done.stdout)
+
+
+def design_grid() -> dict:
+    """The 10-degree confocal octant designed end to end (targets, design, plan, files) by ``magtwin design`` in
+    a fresh process, on every core and on one (the same roadmap cache for both, built by a first run)."""
+    import tempfile
+
+    workers = os.cpu_count() or 1
+    with tempfile.TemporaryDirectory() as tmp:
+        cold, _ = _design_cli_seconds(workers, f"{tmp}/cold")
+        seconds, summary = _design_cli_seconds(workers, f"{tmp}/many")
+        one, summary_one = _design_cli_seconds(1, f"{tmp}/one")
+    same = summary["coverage"] == summary_one["coverage"]
+    return {"seconds": seconds, "workers": workers, "seconds_1_worker": one, "seconds_first_run": cold,
+            "coverage": summary["coverage"]["auto"], "same_result_on_1_worker": same,
+            "n_targets": summary.get("n_targets"), "plan_waypoints": summary.get("plan_waypoints")}
 
 
 def coverage(step_deg: float = 15.0) -> dict:
@@ -275,7 +426,25 @@ def coverage(step_deg: float = 15.0) -> dict:
     return out
 
 
+def import_time(repeats: int = 5) -> dict:
+    """Seconds for ``import magtwin; magtwin.VectorMagnet`` in a fresh interpreter (median of repeats), beside a
+    bare ``import mujoco`` and ``import magpylib`` (what the lazy API spares a ``magtwin --help``)."""
+    import subprocess
+
+    def seconds(code: str) -> float:
+        runs = []
+        for _ in range(repeats):
+            out = subprocess.run([sys.executable, "-c", f"import time; t0 = time.perf_counter(); {code}; "
+                                  "print(time.perf_counter() - t0)"], capture_output=True, text=True, check=True)
+            runs.append(float(out.stdout))
+        return statistics.median(runs)
+
+    return {"magtwin_VectorMagnet_s": seconds("import magtwin; magtwin.VectorMagnet"),
+            "mujoco_s": seconds("import mujoco"), "magpylib_s": seconds("import magpylib"), "repeats": repeats}
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
+    "import_time": import_time,
     "field_throughput": field_throughput,
     "collision_rate": collision_rate,
     "collision_rate_confocal": collision_rate_confocal,
@@ -283,6 +452,7 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "scan_time": scan_time,
     "plan_time": plan_time,
     "design_time": design_time,
+    "design_grid": design_grid,
     "coverage": coverage,
 }
 

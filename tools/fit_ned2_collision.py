@@ -1,7 +1,8 @@
 """Fit primitive collision geoms (boxes, cylinders) around the official Ned2 link meshes.
 
 How the `<geom class="collision">` lines of ``assets/mjcf/ned2.xml`` were made. The reference meshes are read
-from ``../shared/reference/ned2`` (BSD-3, never copied into this repository); only the fitted numbers are kept.
+from Niryo's official description (BSD-3, never copied into this repository: give its folder with ``--ref``);
+only the fitted numbers are kept.
 
 Method, per link:
 1. Put the STL in its link frame with the URDF collision origin (rpy).
@@ -29,7 +30,7 @@ PAD = 0.0005  # m; covers the 6-decimal rounding of the printed numbers with roo
 # is this much bigger.
 CYLINDER_PREFERENCE = 1.35
 
-# URDF <collision><origin rpy> per link (ned2/README.md section 1)
+# URDF <collision><origin rpy> per link (Niryo's URDF; docs/ned2.md section 1)
 COLLISION_RPY = {
     "base_link": (-np.pi / 2, 0, 0),
     "shoulder_link": (0, 0, -np.pi / 2),

@@ -4,10 +4,12 @@ the cap is reported with its signed distance. Much cheaper than a distance query
 the answer is the cap."""
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from twin.model import build_model
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 DEFAULT_CAP_M = 0.03
 

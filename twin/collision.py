@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from twin.model import Assembly
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ tool x). A hole is modelled as a cylinder of opposite polarization superposed on
 Every evaluation of N magnet poses is one ``magpylib.func.cylinder_field`` call over N x (number of source
 cylinders) instances: no Python loop over poses.
 
-Derivation of the frame handling: a cylinder k sits at x_k with rotation R_k in the magnet frame, the magnet at
+Derivation (docs/field.md sections 2-3) of the frame handling: a cylinder k sits at x_k with rotation R_k in the magnet frame, the magnet at
 p with rotation R in the world. An observer o is at u_k = R_k^T (R^T (o - p) - x_k) in the cylinder's frame,
 and the field there, B_k(u_k), turns back as B = R sum_k R_k B_k(u_k).
 """
@@ -20,11 +20,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-import magpylib as magpy
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from twin.magnet import MU0, ToolSpec
+from twin.lazy_import import lazy_module
+
+magpy = lazy_module("magpylib")
 
 FieldModel = Literal["exact", "dipole"]
 

@@ -10,10 +10,12 @@ Jacobians of the magnet:
 """
 from __future__ import annotations
 
-import mink
-import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
+from twin.lazy_import import lazy_module
+
+mink = lazy_module("mink")
+mujoco = lazy_module("mujoco")
 
 B_SCALE_T = 1e-3
 _STEP_M = 1e-6

@@ -3,7 +3,7 @@ sensor, its emulator, the scan's error model and the NV workflow. SI: tesla, sen
 
 A sample is the true field plus Gaussian noise per axis, quantised to the LSB (full range: 7.7 LSB/mT, so
 0.13 mT) and clipped at the +-160 mT linear range. A reading averages n samples. Values and sources:
-``docs/hall.md``.
+``docs/hall.md`` sections 1-2.
 """
 from __future__ import annotations
 

@@ -44,11 +44,23 @@ class BranchStatus:
     collision: CollisionReport | None = None
 
 
+@dataclass
+class PoseCandidates:
+    """Every branch of one target (q6 = 0) with which of ROLLS leave it free, and the
+    failure to report when none does: what a grid computes in parallel before choosing in order."""
+
+    q: np.ndarray  # (M, 6)
+    free: np.ndarray  # (M, len(ROLLS)) bool
+    failure: IKResult | None
+
+
 class PoseIK:
     """Magnet-pose IK over a twin: ``solve`` for one target (the best usable branch), ``branches`` for every
-    branch of many targets with their status."""
+    branch of many targets with their status, ``candidates`` and ``choose`` for a grid computed in parallel
+    (``choose(candidates(p, a), q_start)`` is ``solve(p, a, q_start)`` whenever q_start's roll is one of
+    ROLLS, as along a grid)."""
 
-    def __init__(self, twin: Twin, checker: CollisionChecker | None = None, **_ignored):
+    def __init__(self, twin: Twin, checker: CollisionChecker | None = None):
         self.twin = twin
         self.checker = checker or CollisionChecker(twin.assembly)
         self.analytic = MagnetIK(twin.assembly)
@@ -56,6 +68,11 @@ class PoseIK:
         # Upper bound on the magnet's reach: wrist reach + the rigid wrist-to-magnet distance.
         g = self.analytic.g
         self.reach_m = WRIST_REACH_M + float(np.hypot(g.axial + g.reach, g.offset)) + 1e-3
+
+    @classmethod
+    def for_setup(cls, setup) -> "PoseIK":
+        """A pose IK over a new twin of ``setup`` (what a worker process builds once)."""
+        return cls(Twin(setup))
 
     def _in_range(self, Q) -> np.ndarray:
         lo, hi = self._range.T
@@ -88,19 +105,27 @@ class PoseIK:
         reason = "self_collision" if all(c.self_collision for c in contacts.contacts) else "scene_collision"
         return BranchStatus(first, False, reason, contacts)
 
-    def solve(self, target_pos, target_axis, q_start=None) -> IKResult:
-        """Joint configuration putting the magnet centre at ``target_pos`` with its x axis along ``target_axis``
-        (world), inside the planning range and collision-free at the margin: the usable branch nearest
-        ``q_start`` (or home)."""
+    def _all_branches(self, target_pos, target_axis) -> tuple[np.ndarray, IKResult | None]:
+        """Every branch (q6 = 0) of one target, or the out-of-reach result."""
         target_pos = np.asarray(target_pos, float)
         target_axis = np.asarray(target_axis, float) / np.linalg.norm(target_axis)
         reach = np.linalg.norm(target_pos - self.twin.shoulder_pos)
         if reach > self.reach_m:
-            return IKResult(False, HOME.copy(), "out_of_reach", np.inf, np.inf,
-                            detail=f"magnet centre {reach * 1e3:.0f} mm from the shoulder, reach {self.reach_m * 1e3:.0f} mm")
+            return np.zeros((0, 6)), IKResult(
+                False, HOME.copy(), "out_of_reach", np.inf, np.inf,
+                detail=f"magnet centre {reach * 1e3:.0f} mm from the shoulder, reach {self.reach_m * 1e3:.0f} mm")
         Q = self.analytic.solve(target_pos, target_axis).q
         if len(Q) == 0:
-            return IKResult(False, HOME.copy(), "out_of_reach", np.inf, np.inf, detail="no joint solution reaches it")
+            return Q, IKResult(False, HOME.copy(), "out_of_reach", np.inf, np.inf, detail="no joint solution reaches it")
+        return Q, None
+
+    def solve(self, target_pos, target_axis, q_start=None) -> IKResult:
+        """Joint configuration putting the magnet centre at ``target_pos`` with its x axis along ``target_axis``
+        (world), inside the planning range and collision-free at the margin: the usable branch nearest
+        ``q_start`` (or home)."""
+        Q, failure = self._all_branches(target_pos, target_axis)
+        if failure:
+            return failure
         ref = np.asarray(q_start if q_start is not None else HOME, float)
         Q = np.array([self._with_roll(q, q_start) for q in Q])
         order = np.argsort(np.max(np.abs(_angle_diff(Q, ref)), axis=1))
@@ -111,6 +136,38 @@ class PoseIK:
                 return IKResult(True, status.q, None, 0.0, 0.0, seeds_tried=k, collision=status.collision)
             worst = worst if worst is not None and worst.reason != "joint_limits" else status
         return self._failure(worst, len(order))
+
+    def candidates(self, target_pos, target_axis) -> PoseCandidates:
+        """Every branch of one target with its free rolls, independent of any previous pose."""
+        Q, failure = self._all_branches(target_pos, target_axis)
+        free = np.zeros((len(Q), len(ROLLS)), bool)
+        for i, q in enumerate(Q):
+            if not self._in_range(q):
+                continue
+            for j, roll in enumerate(ROLLS):
+                trial = q.copy()
+                trial[5] = roll
+                free[i, j] = self._in_range(trial) and self.checker.is_free(trial)
+        if failure is None and not free.any():
+            failure = self.solve(target_pos, target_axis)  # the same report a sequential solve gives from home
+        return PoseCandidates(Q, free, failure)
+
+    def choose(self, c: PoseCandidates, q_start=None) -> IKResult:
+        """The usable branch of ``c`` nearest ``q_start`` (or home), at q_start's roll where it is free."""
+        if c.failure is not None:
+            return c.failure
+        ref = np.asarray(q_start if q_start is not None else HOME, float)
+        Q = np.array([self._with_roll(q, q_start) for q in c.q])
+        order = np.argsort(np.max(np.abs(_angle_diff(Q, ref)), axis=1))
+        for k, i in enumerate(order, start=1):
+            free_rolls = [ROLLS[j] for j in np.flatnonzero(c.free[i])]
+            if not free_rolls:
+                continue
+            roll = Q[i, 5] if any(np.isclose(Q[i, 5], r) for r in free_rolls) else free_rolls[0]
+            q = Q[i].copy()
+            q[5] = roll
+            return IKResult(True, q, None, 0.0, 0.0, seeds_tried=k)
+        raise AssertionError("candidates with a free branch always choose one")  # pragma: no cover
 
     @staticmethod
     def _failure(status: BranchStatus, n: int) -> IKResult:

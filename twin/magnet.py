@@ -22,10 +22,10 @@ from scipy.integrate import quad
 from twin.errors import MagnetSpecError, PayloadError
 
 MU0 = 1.25663706127e-6  # T m / A (CODATA 2022, = magpylib.mu_0)
-NDFEB_DENSITY = 7500.0  # kg/m^3, sintered NdFeB (physics.md section 5)
+NDFEB_DENSITY = 7500.0  # kg/m^3, sintered NdFeB (docs/field.md section 2)
 PAYLOAD_KG = 0.3  # Ned2 rated payload
 
-# Remanent polarization J = mu0 M (T), mid-band of the grade tables (physics.md section 5).
+# Remanent polarization J = mu0 M (T), mid-band of the grade tables (docs/field.md section 2).
 GRADES_T = {"N35": 1.19, "N38": 1.24, "N40": 1.27, "N42": 1.30, "N45": 1.34, "N48": 1.39, "N50": 1.42,
             "N52": 1.45}
 

@@ -24,11 +24,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from twin.errors import MagtwinError
 from twin.ned2 import JOINTS
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 N_PSI = 64  # grid of the 1-D search where the whole wrist circle is in reach
 N_ARC = 128  # samples on an arc where only part of it is
@@ -41,6 +43,7 @@ _TAU = 2 * np.pi
 # branch b: bit 0 = back (the arm reaching over the base), bit 1 = elbow on the other side
 _FB = np.array([1.0, -1.0, 1.0, -1.0])
 _EL = np.array([1.0, 1.0, -1.0, -1.0])
+_SIDES = np.array([1.0, -1.0])[:, None]  # fb of branches 0, 1 (and 2, 3) along the branch axis of a grid
 
 
 class GeometryError(MagtwinError):
@@ -114,20 +117,25 @@ def _check_structure(anchor, axis, magnet, magnet_x) -> None:
 
 
 class _Circles:
-    """Wrist circles of N targets, as components (each (N,) or broadcastable): centre C, axis a, basis u, v."""
+    """Wrist circles of N targets as stacked components (3, N, ...): centre C, axis a, basis u, v, and the
+    wrist centre's cos and sin coefficients r v and -r u (one array per vector: numpy's per-call cost, not
+    arithmetic, is what a single target pays)."""
 
-    __slots__ = ("C", "a", "u", "v")
+    __slots__ = ("C", "a", "u", "v", "Wc", "Ws")
 
-    def __init__(self, C, a, u, v):
-        self.C, self.a, self.u, self.v = C, a, u, v
+    def __init__(self, C, a, u, v, Wc, Ws):
+        self.C, self.a, self.u, self.v, self.Wc, self.Ws = C, a, u, v, Wc, Ws
+
+    def _map(self, fn) -> "_Circles":
+        return _Circles(*(fn(x) for x in (self.C, self.a, self.u, self.v, self.Wc, self.Ws)))
 
     def take(self, index) -> "_Circles":
-        return _Circles(*(tuple(c[index] for c in vec) for vec in (self.C, self.a, self.u, self.v)))
+        return self._map(lambda x: x[:, index])
 
     def expand(self, *axes) -> "_Circles":
         """Each component with new trailing axes, to broadcast against samples."""
-        shape = (slice(None),) + (None,) * len(axes)
-        return _Circles(*(tuple(c[shape] for c in vec) for vec in (self.C, self.a, self.u, self.v)))
+        shape = (slice(None), slice(None)) + (None,) * len(axes)
+        return self._map(lambda x: x[shape])
 
 
 class MagnetIK:
@@ -139,6 +147,8 @@ class MagnetIK:
         self._b2, self._b3 = float(np.arctan2(g.upper[1], g.upper[0])), float(np.arctan2(g.forearm[1], g.forearm[0]))
         self._c3, self._s3 = float(np.cos(self._b3)), float(np.sin(self._b3))
         self._k = self._L2**2 - self._L3**2
+        self._L2sq = self._L2**2
+        self._c3L, self._s3L = self._c3 / self._L3, self._s3 / self._L3
         self.n_psi = n_psi
         self._psi = np.linspace(0.0, _TAU, n_psi, endpoint=False)
         self._cos, self._sin = np.cos(self._psi), np.sin(self._psi)
@@ -146,28 +156,25 @@ class MagnetIK:
     # --- geometry along the wrist circle ------------------------------------------------------------------
     def _circles(self, centres, axes) -> _Circles:
         g = self.g
-        a = axes @ g.base_rot
-        c = (centres - g.base_pos) @ g.base_rot
-        ax, ay, az = a.T
-        vertical = np.abs(az) >= 0.9  # u = ref x a with ref = z, or x for a near-vertical axis
-        ux = np.where(vertical, 0.0, -ay)
-        uy = np.where(vertical, -az, ax)
-        uz = np.where(vertical, ay, 0.0)
-        norm = np.sqrt(ux * ux + uy * uy + uz * uz)
-        u = (ux / norm, uy / norm, uz / norm)
-        C = c - (g.reach + g.axial) * a
-        return _Circles(tuple(C.T), (ax, ay, az), u, _cross((ax, ay, az), u))
+        a = (axes @ g.base_rot).T
+        c = ((centres - g.base_pos) @ g.base_rot).T
+        vertical = np.abs(a[2]) >= 0.9  # u = ref x a with ref = z, or x for a near-vertical axis
+        u = np.stack([np.where(vertical, 0.0, -a[1]), np.where(vertical, -a[2], a[0]), np.where(vertical, a[1], 0.0)])
+        u = u / np.sqrt(np.sum(u * u, axis=0))
+        v = np.stack(_cross(a, u))
+        return _Circles(c - (g.reach + g.axial) * a, a, u, v, g.offset * v, -g.offset * u)
 
     def _state(self, cos, sin, k: _Circles):
-        """Joint-5 axis w and wrist centre W (components) at angles given by cos, sin, and the reach margin."""
-        r = self.g.offset
-        w = tuple(cos * u + sin * v for u, v in zip(k.u, k.v))
-        W = tuple(C + r * (cos * v - sin * u) for C, u, v in zip(k.C, k.u, k.v))
-        rho = np.sqrt(W[0] * W[0] + W[1] * W[1])
+        """Joint-5 axis w and wrist centre W (stacked (3, ...)) at angles given by cos, sin, and the reach
+        margin."""
+        w = cos * k.u + sin * k.v
+        W = k.C + cos * k.Wc + sin * k.Ws
+        rho = np.hypot(W[0], W[1])
         z = W[2] - self.g.shoulder_z
-        Dn = np.sqrt(rho * rho + z * z)
-        along = (self._k + Dn * Dn) / (2 * Dn)
-        return w, W, rho, z, Dn, along, self._L2**2 - along * along
+        D2 = rho * rho + z * z
+        Dn = np.sqrt(D2)
+        along = (self._k + D2) / (2 * Dn)
+        return w, W, rho, z, Dn, along, self._L2sq - along * along
 
     def _margin(self, psi, k: _Circles):
         return self._state(np.cos(psi), np.sin(psi), k)[-1]
@@ -177,16 +184,36 @@ class MagnetIK:
         w, W, rho, z, Dn, along, m = state
         x = fb * rho
         across = el * np.sqrt(np.maximum(m, 0.0))
-        ex, ez = (along * x - across * z) / Dn, (along * z + across * x) / Dn  # the elbow, from the shoulder
+        inv = 1.0 / Dn
+        ex, ez = (along * x - across * z) * inv, (along * z + across * x) * inv  # the elbow, from the shoulder
         Vx, Vz = x - ex, z - ez  # the forearm, in the arm plane
-        Ah = (self._c3 * Vx + self._s3 * Vz) / self._L3
-        Az = (self._c3 * Vz - self._s3 * Vx) / self._L3
-        hx, hy = fb * W[0] / rho, fb * W[1] / rho  # the arm plane's horizontal direction
-        f = Ah * (w[0] * hx + w[1] * hy) + Az * w[2]
-        return f, (hx, hy, ex, ez, Vx, Vz, Ah, Az)
+        Ah = self._c3L * Vx + self._s3L * Vz  # the joint-4 axis: horizontal and vertical parts
+        Az = self._c3L * Vz - self._s3L * Vx
+        wh = fb * (w[0] * W[0] + w[1] * W[1]) / rho  # w along the arm plane's horizontal direction
+        return Ah * wh + Az * w[2], (ex, ez, Vx, Vz, Ah, Az)
+
+    def _halves(self, state, fb):
+        """f = g0 + el g1 for arm side fb: the elbow side el only flips the sign of g1, so a grid computes the
+        four branches from two (the same f as ``_arm``, rearranged; ``docs/ik.md`` section 3)."""
+        w, W, rho, z, Dn, along, m = state
+        inv = 1.0 / Dn
+        t = 1.0 - along * inv
+        Pr = (w[0] * W[0] + w[1] * W[1]) / rho
+        alpha = fb * (self._c3L * Pr) - self._s3L * w[2]
+        beta = fb * (self._s3L * Pr) + self._c3L * w[2]
+        fb_rho = fb * rho
+        g0 = t * (alpha * fb_rho + beta * z)
+        g1 = (alpha * z - beta * fb_rho) * (np.sqrt(np.maximum(m, 0.0)) * inv)
+        return g0, g1
 
     def _f(self, psi, branch, k: _Circles):
-        return self._arm(self._state(np.cos(psi), np.sin(psi), k), _FB[branch], _EL[branch])[0]
+        g0, g1 = self._halves(self._state(np.cos(psi), np.sin(psi), k), _FB[branch])
+        return g0 + _EL[branch] * g1
+
+    def _f_branches(self, state):
+        """f of the four branches (..., 4, n) from a state sampled as (..., 1, n)."""
+        g0, g1 = self._halves(state, _SIDES)
+        return np.concatenate([g0 + g1, g0 - g1], axis=-2)
 
     # --- solving --------------------------------------------------------------------------------------------
     def solve(self, centres, axes) -> "Branches":
@@ -232,7 +259,7 @@ class MagnetIK:
         where the whole wrist circle is safely in reach, on the exact arcs elsewhere."""
         K = self.n_psi
         state = self._state(self._cos, self._sin, k.expand(1, 2))  # (N, 1, K)
-        f = self._arm(state, _FB[None, :, None], _EL[None, :, None])[0]  # (N, 4, K)
+        f = self._f_branches(state)  # (N, 4, K)
         m = state[-1][:, 0]
         whole = (m > 0).all(axis=1)
         near = np.flatnonzero(whole & (m.min(axis=1) < EDGE_MARGIN))  # may dip out of reach between samples
@@ -247,7 +274,8 @@ class MagnetIK:
             t, start, span = arcs
             psi = np.broadcast_to((start[:, None] + span[:, None] * _end_clustered(N_ARC))[:, None, :],
                                   (len(t), 4, N_ARC))
-            f = self._f(psi, np.arange(4)[None, :, None], k.take(edge[t]).expand(1, 2))
+            arc = psi[:, :1, :]
+            f = self._f_branches(self._state(np.cos(arc), np.sin(arc), k.take(edge[t]).expand(1, 2)))
             out = [np.concatenate(p) for p in zip(out, self._sampled_brackets(psi, f, edge[t], k, cyclic=False))]
         return out
 
@@ -365,16 +393,17 @@ class MagnetIK:
 
     def _joints(self, psi, branch, k: _Circles):
         state = self._state(np.cos(psi), np.sin(psi), k)
-        f, (hx, hy, ex, ez, Vx, Vz, Ah, Az) = self._arm(state, _FB[branch], _EL[branch])
-        w, m = state[0], state[-1]
-        a = k.a
+        fb = _FB[branch]
+        f, (ex, ez, Vx, Vz, Ah, Az) = self._arm(state, fb, _EL[branch])
+        w, W, rho, m = state[0], state[1], state[2], state[-1]
+        hx, hy = fb * W[0] / rho, fb * W[1] / rho  # the arm plane's horizontal direction
         q1 = np.arctan2(hy, hx)
         q2 = np.arctan2(ez, ex) - self._b2
         q3 = np.arctan2(Vz, Vx) - self._b3 - q2
         a4 = (Ah * hx, Ah * hy, Az)
         w0 = (np.sin(q1), -np.cos(q1), 0.0)  # joint-5 axis at q4 = 0
         q4 = np.arctan2(_dot(_cross(w0, w), a4), _dot(w0, w))
-        q5 = np.arctan2(_dot(_cross(a4, a), w), _dot(a4, a))
+        q5 = np.arctan2(_dot(_cross(a4, k.a), w), _dot(a4, k.a))
         q = _wrap(np.stack([q1, q2, q3, q4, q5, np.zeros_like(q1)], axis=-1))
         residual = np.where((m >= 0) & np.all(np.isfinite(q), axis=1), np.abs(f), np.inf)
         return q, residual

@@ -12,7 +12,6 @@ from __future__ import annotations
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from twin.assets import asset, scene_path
@@ -21,6 +20,9 @@ from twin.magnet import ToolSpec
 from twin.ned2 import JOINTS, ROBOT_BODIES
 from twin.rotations import wxyz_from_matrix
 from twin.setup import Setup
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 TOOL_PREFIX = "tool/"
 MAGNET_SITE = TOOL_PREFIX + "magnet"

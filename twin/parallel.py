@@ -46,12 +46,14 @@ def _run_chunk(work, chunk):
     return [work(_STATE, item) for item in chunk]
 
 
-def map_ordered(setup, make_state, work, items, workers: int | None = None, state=None, progress=None) -> list:
-    """[work(state, item) for item in items], on up to ``workers`` processes (default: all cores). ``state`` is
-    this process's own, used when the work stays here (built by make_state(setup) if not given)."""
+def map_ordered(setup, make_state, work, items, workers: int | None = None, state=None, progress=None,
+                min_items_per_worker: int = MIN_ITEMS_PER_WORKER) -> list:
+    """[work(state, item) for item in items], on up to ``workers`` processes (default: all cores), each given at
+    least ``min_items_per_worker`` items (cheap items: more, so a process's start-up pays). ``state`` is this
+    process's own, used when the work stays here (built by make_state(setup) if not given)."""
     items = list(items)
     workers = default_workers() if workers is None else max(1, int(workers))
-    workers = min(workers, max(1, len(items) // MIN_ITEMS_PER_WORKER))
+    workers = min(workers, max(1, len(items) // max(1, min_items_per_worker)))
     if workers == 1 or in_worker():
         state = state if state is not None else make_state(setup)
         out = []

@@ -1,7 +1,7 @@
 """Field placements: every place around the sensor where the magnet can sit, and how it must point, to make a
 target field there; and how much room the tool itself has at each (the field's free-space map).
 
-Derivation. The dipole inverse m = (6 pi/mu0)(B.r)|r| r - (4 pi/mu0)|r|^3 B, with the magnet at p + d u (u a
+Derivation (docs/field.md section 5). The dipole inverse m = (6 pi/mu0)(B.r)|r| r - (4 pi/mu0)|r|^3 B, with the magnet at p + d u (u a
 unit direction from the sensor p, so r = -d u), is
 
     m = (2 pi d^3 / mu0) (3 (B.u) u - 2 B).
@@ -22,11 +22,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from twin.field import MU0
 from twin.rotations import frames_with_x
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 EXACT_ROUNDS = 6
 RESIDUAL_TOL_T = 1e-7  # a placement counts as exact below 0.1 uT

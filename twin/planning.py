@@ -207,10 +207,10 @@ class Trajectory:
 
 
 def time_parameterize(path: np.ndarray, vmax=VELOCITY_LIMITS, amax=ACCELERATION_LIMITS) -> Trajectory:
-    """Arrival times for the via-points: each segment gets the time a rest-to-rest move takes with the profile
-    of ``_profile`` (accelerate over 1/4, cruise 1/2, decelerate 1/4), whose peak speed is 4/3 and peak
-    acceleration 16/3 of the mean over a segment of duration T: T is the smallest duration that keeps every
-    joint within vmax and amax."""
+    """Arrival times for the via-points (docs/planning.md section 5): each segment gets the time a rest-to-rest
+    move takes with the profile of ``_profile`` (accelerate over 1/4, cruise 1/2, decelerate 1/4), whose peak
+    speed is 4/3 and peak acceleration 16/3 of the mean over a segment of duration T: T is the smallest duration
+    that keeps every joint within vmax and amax."""
     path = np.atleast_2d(np.asarray(path, float))
     times = [0.0]
     for a, b in zip(path[:-1], path[1:]):

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import mujoco
 import numpy as np
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 ARROW_M_PER_T = 10.0  # 1 cm per mT
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,7 @@ def _free_segment(checker, a, b) -> bool:
     return True
 
 
+@lru_cache(maxsize=4096)
 def _coarse_to_fine(n: int) -> np.ndarray:
     """1..n in bit-reversed (van der Corput) order of i / n, the end point first."""
     i = np.arange(1, n + 1)

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from twin.errors import ConfigError
 from twin.hall_model import HallModel
 from twin.ik import PoseIK
+from twin.parallel import map_ordered
 from twin.rotations import angle_between, frames_with_x
 from twin.targets import ALPHA_RANGES, DistanceRange, PoseTarget, distance_for_field
 from twin.twin import Twin
@@ -174,10 +175,19 @@ class Perturber:
         return self.model.hall.reading(B, 1, self.rng)
 
 
+PARALLEL_MIN_TARGETS = 2000  # a target's IK takes ~1 ms and a worker ~2 s to start: smaller grids stay here
+
+
+def _pose_candidates(ik: PoseIK, target):
+    return ik.candidates(*target)
+
+
 def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | None = None,
              alpha_y: np.ndarray, alpha_z: np.ndarray, errors: ErrorModel | None = None,
-             ik: PoseIK | None = None, progress=None) -> ScanResult:
-    """Scan the grid at a fixed on-axis |B| (``field_T``) or distance. Designed fields are in the sensor frame."""
+             ik: PoseIK | None = None, progress=None, workers: int | None = 1) -> ScanResult:
+    """Scan the grid at a fixed on-axis |B| (``field_T``) or distance. Designed fields are in the sensor frame.
+    The IK candidates of every target come first (on ``workers`` local processes for a grid large enough to pay
+    for them; None: all cores), then one pass chooses each from the previous pose: the same for any count."""
     if (field_T is None) == (distance_m is None):
         raise ConfigError("give exactly one of a field magnitude or a distance")
     limits = distance_limits(twin)
@@ -192,13 +202,14 @@ def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | No
     background = twin.sensor_rot.T @ twin.field.background_T  # sensor frame
     order = meander(alpha_y, alpha_z)
     targets = [PoseTarget(twin.sensor_pos, float(alpha_y[iy]), float(alpha_z[iz]), r) for iy, iz in order]
+    found = map_ordered(twin.setup, PoseIK.for_setup, _pose_candidates,
+                        [(t.magnet_position, t.axis) for t in targets], workers, ik, progress,
+                        min_items_per_worker=PARALLEL_MIN_TARGETS)
     solutions, q_prev = [], None
-    for k, target in enumerate(targets):  # IK is sequential: each solve starts from the previous waypoint
-        sol = ik.solve(target.magnet_position, target.axis, q_start=q_prev)
+    for cands in found:  # in order: each target's pose is chosen from the previous waypoint's
+        sol = ik.choose(cands, q_start=q_prev)
         q_prev = sol.q if sol.ok else q_prev
         solutions.append(sol)
-        if progress:
-            progress(k + 1, len(order))
     # Designed: the field of the ideal pose (exact model), along +-n with the magnitude at r; one batch.
     ideal_pos = np.array([t.magnet_position for t in targets])
     ideal_rot = frames_with_x([t.axis for t in targets])

@@ -2,8 +2,10 @@
 primitive shapes and for convex mesh parts (each part collides as its convex hull, so its hull is the test)."""
 from __future__ import annotations
 
-import mujoco
 import numpy as np
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 
 def _inside_mesh(model, data, g, point, depth) -> bool:

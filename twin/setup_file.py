@@ -105,8 +105,9 @@ def _resolve(value: str, folder: Path | None) -> str:
     return str(folder / value)
 
 
-def build_setup(o: SetupOptions) -> Setup:
-    """The Setup: the setup file (if any), then every option given over it, then the calibration applied."""
+def build_setup(o: SetupOptions) -> tuple[Setup, str | None]:
+    """The Setup (the setup file if any, then every option given over it) and the calibration file to apply to it
+    (``calibration.calfile.apply_calibration``, a layer above), or None."""
     f = read_setup_file(o.setup_file) if o.setup_file else SetupFile()
     folder = Path(o.setup_file).resolve().parent if o.setup_file else None
     tool = _tool(f, o, folder)
@@ -117,12 +118,7 @@ def build_setup(o: SetupOptions) -> Setup:
     base = BasePose(xy_m=(f.base.xy_mm[0] * 1e-3, f.base.xy_mm[1] * 1e-3), yaw_rad=math.radians(f.base.yaw_deg))
     setup = Setup(scene=scene, tool=tool, sensor=sensor, background_T=tuple(b * 1e-3 for b in background),
                   margin_m=margin_mm * 1e-3, base=base)
-    calibration = o.calibration or _resolve(f.setup.calibration, folder)
-    if calibration:
-        from calibration.calfile import apply_calibration, load_calibration
-
-        setup = apply_calibration(setup, load_calibration(calibration))
-    return setup
+    return setup, (o.calibration or _resolve(f.setup.calibration, folder) or None)
 
 
 def _tool(f: SetupFile, o: SetupOptions, folder):

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from twin.errors import ConfigError
@@ -15,6 +14,9 @@ from twin.field import FieldModel, ToolField
 from twin.model import Assembly, build_model
 from twin.ned2 import JOINTS, PLANNING_LIMIT_MARGIN_RAD
 from twin.setup import Setup
+from twin.lazy_import import lazy_module
+
+mujoco = lazy_module("mujoco")
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,25 @@ import numpy as np
 from twin.collision import CollisionChecker
 from twin.errors import ConfigError
 from twin.ik import PoseIK
+from twin.parallel import map_ordered
 from twin.twin import Twin
+
+CHUNK = 10_000  # configurations per collision task (~0.3 s)
+MIN_CHUNKS_PER_WORKER = 4  # a worker takes ~2 s to start
+MIN_CELLS_PER_WORKER = 200  # a slice cell takes ~15 ms
+
+
+def _checker(setup) -> CollisionChecker:
+    return CollisionChecker(Twin(setup).assembly)
+
+
+def _free_mask(checker: CollisionChecker, Q) -> np.ndarray:
+    return checker.free_mask(Q)
+
+
+def _dexterity(ik: PoseIK, cell) -> float:
+    point, distance_m, directions = cell
+    return dexterity_at(ik, point, distance_m, directions)
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -54,13 +72,15 @@ class DexteritySlice:
 
 
 def reachable_volume(twin: Twin, distance_m: float, *, voxel_m: float = 0.05, n_samples: int = 100_000,
-                     seed: int = 0, checker: CollisionChecker | None = None) -> ReachableVolume:
+                     seed: int = 0, checker: CollisionChecker | None = None, workers: int | None = 1) -> ReachableVolume:
     if not (voxel_m > 0 and n_samples >= 1 and distance_m > 0):
         raise ConfigError(f"workspace needs a positive voxel, distance and sample count; got "
                           f"{voxel_m * 1e3:g} mm, {distance_m * 1e3:g} mm, {n_samples}")
     checker = checker or CollisionChecker(twin.assembly)
     Q = np.random.default_rng(seed).uniform(*twin.joint_range.T, size=(n_samples, 6))
-    Q = Q[checker.free_mask(Q)]
+    chunks = [Q[i:i + CHUNK] for i in range(0, len(Q), CHUNK)]
+    Q = Q[np.concatenate(map_ordered(twin.setup, _checker, _free_mask, chunks, workers, checker,
+                                     min_items_per_worker=MIN_CHUNKS_PER_WORKER))]
     _, _, magnet_pos, magnet_rot = twin.magnet_poses(Q)
     tcp = magnet_pos + distance_m * magnet_rot[:, :, 0]
     tcp = tcp[tcp[:, 2] > 0]
@@ -86,8 +106,8 @@ def dexterity_at(ik: PoseIK, point, distance_m: float, directions: np.ndarray) -
 
 
 def dexterity_slice(twin: Twin, distance_m: float, z_m: float, *, spacing_m: float = 0.1, n_directions: int = 26,
-                    ik: PoseIK | None = None, progress=None) -> DexteritySlice:
-    ik = ik or PoseIK(twin, random_seeds=2, max_iterations=40)
+                    ik: PoseIK | None = None, progress=None, workers: int | None = 1) -> DexteritySlice:
+    ik = ik or PoseIK(twin)
     directions = fibonacci_sphere(n_directions)
     bound = ik.reach_m + distance_m  # no TCP beyond this from the shoulder
     half = np.floor(bound / spacing_m) * spacing_m
@@ -96,15 +116,16 @@ def dexterity_slice(twin: Twin, distance_m: float, z_m: float, *, spacing_m: flo
     dex = np.full((len(x), len(y)), np.nan)
     cells = [(i, j) for i in range(len(x)) for j in range(len(y))
              if np.linalg.norm([x[i], y[j], z_m] - twin.shoulder_pos) <= bound]
-    for k, (i, j) in enumerate(cells):
-        dex[i, j] = dexterity_at(ik, (x[i], y[j], z_m), distance_m, directions)
-        if progress:
-            progress(k + 1, len(cells))
+    found = map_ordered(twin.setup, PoseIK.for_setup, _dexterity,
+                        [((x[i], y[j], z_m), distance_m, directions) for i, j in cells], workers, ik, progress,
+                        min_items_per_worker=MIN_CELLS_PER_WORKER)
+    for (i, j), d in zip(cells, found):
+        dex[i, j] = d
     return DexteritySlice(x, y, z_m, dex)
 
 
 def workspace_summary(twin: Twin, *, field_T=None, distance_m=None, voxel_m=0.05, n_samples=100_000, slice_z_m=None,
-                      spacing_m=0.15, n_directions=26, seed=0):
+                      spacing_m=0.15, n_directions=26, seed=0, workers: int | None = 1):
     """The workspace command's numbers: (summary dict, ReachableVolume, DexteritySlice)."""
     from twin.scan import distance_limits
     from twin.targets import distance_for_field
@@ -117,10 +138,10 @@ def workspace_summary(twin: Twin, *, field_T=None, distance_m=None, voxel_m=0.05
         r = distance_m
     else:
         r = distance_for_field(twin.field, field_T, limits)
-    volume = reachable_volume(twin, r, voxel_m=voxel_m, n_samples=n_samples, seed=seed)
-    ik = PoseIK(twin, random_seeds=0, max_iterations=40)
+    volume = reachable_volume(twin, r, voxel_m=voxel_m, n_samples=n_samples, seed=seed, workers=workers)
+    ik = PoseIK(twin)
     z = slice_z_m if slice_z_m is not None else float(twin.sensor_pos[2])
-    dex = dexterity_slice(twin, r, z, spacing_m=spacing_m, n_directions=n_directions, ik=ik)
+    dex = dexterity_slice(twin, r, z, spacing_m=spacing_m, n_directions=n_directions, ik=ik, workers=workers)
     at_sensor = dexterity_at(ik, twin.sensor_pos, r, fibonacci_sphere(n_directions))
     evaluated = dex.dexterity[~np.isnan(dex.dexterity)]
     summary = {"volume_m3": volume.volume_m3, "voxel_mm": voxel_m * 1e3, "n_samples": volume.n_samples,

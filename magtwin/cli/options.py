@@ -85,7 +85,12 @@ def setup_from_args(args: argparse.Namespace):
                 "hole_diameter_mm": args.hole_diameter_mm, "polarity": args.polarity},
         sensor_mm=args.sensor_mm, sensor_rpy_deg=args.sensor_rpy_deg, background_mT=args.background_mT,
         margin_mm=args.margin_mm)
-    return build_setup(options)
+    setup, calibration = build_setup(options)
+    if not calibration:
+        return setup
+    from calibration.calfile import apply_calibration, load_calibration
+
+    return apply_calibration(setup, load_calibration(calibration))
 
 
 def add_json(p: argparse.ArgumentParser) -> None:

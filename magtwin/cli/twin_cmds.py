@@ -13,6 +13,13 @@ STEP = number(0.1, 90)
 
 
 def add_commands(sub) -> None:
+    _pose_commands(sub)
+    _grid_commands(sub)
+    _motion_commands(sub)
+    _scene_commands(sub)
+
+
+def _pose_commands(sub) -> None:
     p = _command(sub, "info", cmd_info, "joints and ranges, tool mass, magnet moment, sensor pose")
     p = _command(sub, "field", cmd_field, "B at the sensor for one joint configuration")
     p.add_argument("--joints", nargs=6, type=FINITE, required=True, metavar="Q",
@@ -24,6 +31,8 @@ def add_commands(sub) -> None:
     p.add_argument("--targets", required=True, metavar="TARGETS.csv",
                    help="CSV x_mm,y_mm,z_mm,ax,ay,az: magnet centre (mm) and magnet axis, world frame")
 
+
+def _grid_commands(sub) -> None:
     p = _command(sub, "scan", cmd_scan, "octant scan of field directions (seed paper Fig. 2B)", rerun=True)
     add_field_or_distance(p)
     p.add_argument("--step-deg", type=STEP, default=10.0, help="grid step in alpha_y and alpha_z (default 10)")
@@ -33,6 +42,7 @@ def add_commands(sub) -> None:
                    help="apply the error model: 0.5 mm / 0.1 deg repeatability, 2 %% polarization, Hall 0.1 mT noise, "
                         "0.13 mT LSB")
     p.add_argument("--seed", type=SEED, default=0, help="seed of the error model")
+    add_workers(p)
     p.add_argument("--out", metavar="DIR", help="write scan.csv, scan.png and summary.json here")
 
     p = _command(sub, "ramp", cmd_ramp, "linear |B| ramp along one direction (seed paper Fig. 2C)")
@@ -54,6 +64,7 @@ def add_commands(sub) -> None:
     p.add_argument("--directions", type=number(1, 2000, integer=True), default=26,
                    help="field directions per point (default 26)")
     p.add_argument("--seed", type=SEED, default=0)
+    add_workers(p)
     p.add_argument("--out", metavar="DIR", help="write workspace.png and summary.json here")
 
     p = _command(sub, "collisions", cmd_collisions, "collision map of the axis-aligned poses (paper Fig. 3A)")
@@ -62,8 +73,11 @@ def add_commands(sub) -> None:
     p.add_argument("--alpha-y-deg", nargs=2, type=ALPHA_Y, metavar=("LO", "HI"), help="override the alpha_y range")
     p.add_argument("--alpha-z-deg", nargs=2, type=ALPHA_Z, metavar=("LO", "HI"), help="override the alpha_z range")
     p.add_argument("--step-deg", type=STEP, default=10.0)
+    add_workers(p)
     p.add_argument("--out", metavar="DIR", help="write collisions.csv, collisions.png and summary.json here")
 
+
+def _motion_commands(sub) -> None:
     p = _command(sub, "plan", cmd_plan, "plan collision-free motion through a sequence of targets", json=False, rerun=True)
     p.add_argument("--targets", default="octant", help="octant, full, or a CSV with alpha_y_deg, alpha_z_deg")
     add_field_or_distance(p)
@@ -83,6 +97,8 @@ def add_commands(sub) -> None:
     add_workers(p)
     p.add_argument("--out", metavar="DIR", help="write design.csv, design.png, plan.json and summary.json here")
 
+
+def _scene_commands(sub) -> None:
     scene = sub.add_parser("scene", help="manage scenes").add_subparsers(dest="scene_command", required=True,
                                                                         parser_class=Parser)
     p = scene.add_parser("import", help="import your own setup from a mesh (convex decomposition with coacd)")
@@ -142,7 +158,8 @@ def cmd_scan(args) -> int:
     field_T, distance = field_and_distance(args)
     return emit(args, _jobs().scan(setup_from_args(args), field_T=field_T, distance_m=distance,
                                    alpha_y_deg=args.alpha_y_deg, alpha_z_deg=args.alpha_z_deg, step_deg=args.step_deg,
-                                   perturb=args.perturb, seed=args.seed, out=args.out, rerun=args.rerun))
+                                   perturb=args.perturb, seed=args.seed, out=args.out, rerun=args.rerun,
+                                   workers=args.workers))
 
 
 def cmd_ramp(args) -> int:
@@ -156,14 +173,16 @@ def cmd_workspace(args) -> int:
     return emit(args, _jobs().workspace(
         setup_from_args(args), field_T=field_T, distance_m=distance, voxel_m=args.voxel_mm * 1e-3,
         samples=args.samples, slice_z_m=None if args.slice_z_mm is None else args.slice_z_mm * 1e-3,
-        spacing_m=args.spacing_mm * 1e-3, directions=args.directions, seed=args.seed, out=args.out))
+        spacing_m=args.spacing_mm * 1e-3, directions=args.directions, seed=args.seed, out=args.out,
+        workers=args.workers))
 
 
 def cmd_collisions(args) -> int:
     field_T, distance = field_and_distance(args)
     return emit(args, _jobs().collisions(setup_from_args(args), field_T=field_T, distance_m=distance,
                                          sphere=args.sphere, alpha_y_deg=args.alpha_y_deg,
-                                         alpha_z_deg=args.alpha_z_deg, step_deg=args.step_deg, out=args.out))
+                                         alpha_z_deg=args.alpha_z_deg, step_deg=args.step_deg, out=args.out,
+                                         workers=args.workers))
 
 
 def cmd_plan(args) -> int:

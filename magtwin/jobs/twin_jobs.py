@@ -104,7 +104,7 @@ def _grid(ay_deg, az_deg, step_deg):
 
 
 def scan(setup, *, field_T=None, distance_m=None, alpha_y_deg=(0.0, 90.0), alpha_z_deg=(0.0, 90.0),
-         step_deg=10.0, perturb=False, seed=0, out=None, rerun=None) -> JobResult:
+         step_deg=10.0, perturb=False, seed=0, out=None, rerun=None, workers=None) -> JobResult:
     """The octant scan of the seed paper's Fig. 2B: scan.csv, scan.png and summary.json in ``out``."""
     from twin.figures import scan_figure
     from twin.io import OutputFolder, write_csv, write_json
@@ -114,7 +114,7 @@ def scan(setup, *, field_T=None, distance_m=None, alpha_y_deg=(0.0, 90.0), alpha
     folder = OutputFolder(out, "scan") if out else None
     twin = _twin(setup)
     result = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az,
-                      errors=ErrorModel(seed=seed) if perturb else None)
+                      errors=ErrorModel(seed=seed) if perturb else None, workers=workers)
     summary = result.summary()
     summary["distance_mm"] = result.points[0].distance_m * 1e3
     ok = [p for p in result.points if p.reachable]
@@ -172,7 +172,7 @@ def ramp(setup, *, alpha_y_deg=0.0, alpha_z_deg=0.0, b_min_T=0.0, b_max_T=10e-3,
 
 
 def workspace(setup, *, field_T=None, distance_m=None, voxel_m=0.05, samples=100_000, slice_z_m=None,
-              spacing_m=0.15, directions=26, seed=0, out=None) -> JobResult:
+              spacing_m=0.15, directions=26, seed=0, out=None, workers=None) -> JobResult:
     """Reachable TCP volume and dexterity (the seed paper's Supp. Fig. 2)."""
     from twin.figures import workspace_figure
     from twin.io import OutputFolder, write_json
@@ -187,7 +187,7 @@ def workspace(setup, *, field_T=None, distance_m=None, voxel_m=0.05, samples=100
     twin = _twin(setup)
     summary, volume, dex = workspace_summary(twin, field_T=field_T, distance_m=distance_m, voxel_m=voxel_m,
                                              n_samples=samples, slice_z_m=slice_z_m, spacing_m=spacing_m,
-                                             n_directions=directions, seed=seed)
+                                             n_directions=directions, seed=seed, workers=workers)
     if folder:
         with folder as tmp:
             workspace_figure(volume, dex, twin.sensor_pos, tmp / "workspace.png")
@@ -211,7 +211,7 @@ def sphere_ranges(sphere: str, step_deg: float, alpha_y_deg=None, alpha_z_deg=No
 
 
 def collisions(setup, *, field_T=None, distance_m=None, sphere="octant", alpha_y_deg=None, alpha_z_deg=None,
-               step_deg=10.0, out=None) -> JobResult:
+               step_deg=10.0, out=None, workers=None) -> JobResult:
     """The collision map of the axis-aligned poses (the seed paper's Fig. 3A)."""
     from twin.figures import collision_figure
     from twin.io import OutputFolder, write_csv, write_json
@@ -220,7 +220,7 @@ def collisions(setup, *, field_T=None, distance_m=None, sphere="octant", alpha_y
     ay, az = _grid(*sphere_ranges(sphere, step_deg, alpha_y_deg, alpha_z_deg), step_deg)
     folder = OutputFolder(out, "collisions") if out else None
     twin = _twin(setup)
-    result = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az)
+    result = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az, workers=workers)
     summary = collision_summary(result)
     summary["distance_mm"] = result.points[0].distance_m * 1e3
     summary["scene"] = str(setup.scene)

@@ -15,7 +15,6 @@ from twin.design.base import Candidates, Design, choose
 from twin.design.field_ik import FieldIKMethod
 from twin.design.replace import ReplaceMethod
 from twin.errors import ConfigError
-from twin.field_task import FieldPolisher
 from twin.ik import PoseIK
 from twin.scan import distance_limits
 from twin.targets import pose_for_field
@@ -25,6 +24,8 @@ METHODS = ("axis", "replace", "field-ik", "auto")
 
 class FieldDesigner:
     def __init__(self, twin, ik: PoseIK | None = None):
+        from twin.field_task import FieldPolisher  # mink, on first use: importing twin.design stays light
+
         self.twin = twin
         self.ik = ik or PoseIK(twin)
         self.checker = self.ik.checker

@@ -1,0 +1,39 @@
+"""Gated motion, shared by a plan's run and the vector magnet: a planned path from the arm's measured joints to a
+target, validated whole by the safety gate before the first command, then sent one via-point at a time, with the
+collision flag read after each and a stop request honoured between them. Joints in rad."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from twin.errors import MagtwinError
+from twin.ned2 import PLAN_STEP_RAD
+from twin.planning import DEFAULT_PLANNER, densify, plan_path
+
+
+class MotionStopped(MagtwinError):
+    """A motion ended before its target: a stop request, the arm's collision flag, or no plannable path."""
+
+
+def gated_path(twin, gate, q_now, q_target, speed: float, *, planner: str = DEFAULT_PLANNER,
+               timeout_s: float = 1.0, where: str = "") -> np.ndarray:
+    """The via-points (M, 6) of a collision-free path from ``q_now`` to ``q_target``, each passed by ``gate``
+    (``UnsafeMotion`` otherwise); an empty array when the arm is already there."""
+    q_now, q_target = np.asarray(q_now, float), np.asarray(q_target, float)
+    if np.max(np.abs(q_now - q_target)) < 1e-6:
+        return np.zeros((0, 6))
+    result = plan_path(gate.checker, twin.planning_range, q_now, q_target, planner, timeout_s)
+    if not result.ok:
+        raise MotionStopped(f"cannot plan a path {where}: {result.reason}")
+    return gate.check(q_now, densify(result.path, PLAN_STEP_RAD)[1:], speed, where=where)
+
+
+def send(robot, via, speed: float, *, stop: threading.Event | None = None, where: str = "") -> None:
+    """Command each via-point in turn (each blocking until the arm is there)."""
+    for q in via:
+        if stop is not None and stop.is_set():
+            raise MotionStopped(f"stopped on request {where}".rstrip())
+        robot.move_joints(q, speed)
+        if robot.collision_detected():
+            raise MotionStopped(f"the robot's collision flag rose {where}".rstrip())

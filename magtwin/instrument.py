@@ -1,0 +1,438 @@
+"""``VectorMagnet``: the robot, its magnet and the calibrated twin, seen as a three-axis vector magnet.
+
+A measurement script says ``magnet.set_field([0, 0, 5e-3])`` between two ODMR sweeps and waits for it, as it
+would with a coil supply. Each request is designed (a free pose making the field, ``twin.design``), planned from
+where the arm is, validated whole by the safety gate, executed one gated via-point at a time, and checked: the
+field the calibrated twin predicts at the arm's **measured** configuration, corrected for the servos' sag under
+the tool's weight, and the Hall sensor's reading when one is connected. Every request and stop is logged like
+``magtwin run`` (JSON Lines, fsynced; ``magtwin runlog csv`` reads it).
+
+Units: tesla and radians (mT and degrees are for people, at the command line). Frames: ``sensor`` (the sensor
+site's frame, what the Hall chip measures), ``world`` (the table), ``nv`` (z along the NV axis set by
+``set_nv_axis``, x towards the strain reference, ``calibration.nv.nv_frame``). The requested field is the total
+field at the sensor, background included.
+
+Examples
+--------
+>>> import magtwin
+>>> with magtwin.VectorMagnet(robot="sim", scene="confocal", hall="sim") as magnet:  # doctest: +SKIP
+...     result = magnet.set_field([0.0, 3e-3, -4e-3])
+...     print(f"{result.angle_error_deg:.2f} deg, {result.magnitude_error_T * 1e3:.3f} mT")
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from twin.errors import ConfigError, MagtwinError
+
+FRAMES = ("sensor", "world", "nv")
+ANGLE_TOL_DEG = 0.5  # what set_field promises at the measured configuration (the design tolerance)
+MAGNITUDE_TOL_T = 0.05e-3
+SAG_GOAL_DEG, SAG_GOAL_T = 0.05, 0.005e-3  # the sag correction stops when this close
+SAG_ITERATIONS = 4
+SAG_ROOM_M = 2e-3  # clearance beyond the margin a pose needs for the sag correction (~1 mrad over ~0.5 m)
+HALL_SAMPLES = 8
+
+
+@dataclass(frozen=True)
+class FieldResult:
+    """What a ``set_field`` achieved, sensor frame, tesla: the target, the calibrated twin's prediction at the
+    arm's measured joints ``q_rad``, the Hall reading (None without a sensor), and the errors of the prediction."""
+
+    B_target_T: np.ndarray
+    B_predicted_T: np.ndarray
+    B_measured_T: np.ndarray | None
+    q_rad: np.ndarray
+    method: str
+    seconds: float
+
+    @property
+    def angle_error_deg(self) -> float:
+        from twin.rotations import angle_between
+
+        return float(np.degrees(angle_between(self.B_predicted_T, self.B_target_T)))
+
+    @property
+    def magnitude_error_T(self) -> float:
+        return float(abs(np.linalg.norm(self.B_predicted_T) - np.linalg.norm(self.B_target_T)))
+
+    @property
+    def within_tolerance(self) -> bool:
+        return self.angle_error_deg <= ANGLE_TOL_DEG and self.magnitude_error_T <= MAGNITUDE_TOL_T
+
+
+@dataclass(frozen=True)
+class FieldReading:
+    """The field now (sensor frame, T): predicted at the measured joints, and measured when a sensor is there."""
+
+    q_rad: np.ndarray
+    B_predicted_T: np.ndarray
+    B_measured_T: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class FieldLimits:
+    """|B| the magnet makes at the sensor with its face clear of it, within the arm's reach (T)."""
+
+    min_T: float
+    max_T: float
+
+
+class VectorMagnet:
+    """The robot as a vector magnet. ``robot``: ``"sim"``, ``"HOST[:PORT]"`` (a Ned2 or ``magtwin emulate ned2``,
+    through ``client`` ``"pyniryo"`` or ``"pyniryo2"``) or a connected ``RobotLink``; ``scene``: a built-in or
+    imported scene name (or give a whole ``setup``); ``calibration``: a ``cal.toml`` from ``magtwin calibrate
+    fit``; ``hall``: None, ``"sim"``, a serial device or a ``HallSensor``. ``log_dir``: where the session log goes
+    (default ``$MAGTWIN_HOME/sessions/<time>``). Moves are serialised: a second caller waits for the first."""
+
+    def __init__(self, robot="sim", scene: str | None = None, calibration=None, hall=None, *, client: str = "pyniryo",
+                 setup=None, speed: float = 0.3, log_dir=None, method: str = "auto"):
+        from bridge.motion import MotionStopped  # noqa: F401 - fail here, not mid-move, if the bridge is broken
+        from bridge.run import Tolerances
+        from bridge.safety import SafetyGate
+        from twin.design import FieldDesigner
+        from twin.twin import Twin
+
+        self.setup = _setup(scene, setup, calibration)
+        self.twin = Twin(self.setup)
+        self.designer = FieldDesigner(self.twin)
+        self.gate = SafetyGate(self.twin, self.designer.checker)
+        if not (isinstance(speed, (int, float)) and 0 < speed <= self.gate.speed_cap):
+            raise ConfigError(f"speed must be in (0, {self.gate.speed_cap:g}] of the arm's maximum, got {speed!r}")
+        self.speed, self.method, self.tolerances = speed, method, Tolerances()
+        self._lock, self._stop = threading.Lock(), threading.Event()
+        self._worker: _Worker | None = None
+        self._nv_rotation: np.ndarray | None = None
+        self._requests = 0
+        self.robot, self.hall = _connect(robot, client, hall, self.twin)
+        self._q = self.robot.joints()
+        self.log = _open_log(log_dir, self.twin, self.robot.name, calibration)
+
+    # --- frames ---------------------------------------------------------------------------------------------
+    def set_nv_axis(self, axis=None, *, alpha_y_deg: float | None = None, alpha_z_deg: float | None = None,
+                    fit=None, strain_azimuth_rad: float = 0.0) -> np.ndarray:
+        """The NV axis (sensor frame) for ``frame="nv"``: a vector, the paper's angles (deg) or an ``NVFit``.
+        Returns the unit axis."""
+        from calibration.nv import nv_frame
+        from twin.targets import direction
+
+        given = [axis is not None, alpha_y_deg is not None or alpha_z_deg is not None, fit is not None]
+        if sum(given) != 1:
+            raise ConfigError("give the NV axis one way: axis=, alpha_y_deg= and alpha_z_deg=, or fit=")
+        if fit is not None:
+            axis = fit.axis
+        elif axis is None:
+            axis = direction(np.radians(alpha_y_deg or 0.0), np.radians(alpha_z_deg or 0.0))
+        a = np.asarray(axis, float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) == 0:
+            raise ConfigError(f"the NV axis must be 3 finite components, not all zero; got {a.tolist()}")
+        self._nv_rotation = nv_frame(a, strain_azimuth_rad)
+        return self._nv_rotation[:, 2].copy()
+
+    def to_sensor(self, B_T, frame: str = "sensor") -> np.ndarray:
+        """A field given in ``frame`` as sensor-frame components (T); ConfigError for a bad field or frame."""
+
+        B = _vector(B_T)
+        if frame == "sensor":
+            return B
+        if frame == "world":
+            return self.twin.sensor_rot.T @ B
+        if frame == "nv":
+            if self._nv_rotation is None:
+                raise ConfigError('frame="nv" needs the NV axis first: set_nv_axis(...)')
+            return self._nv_rotation @ B
+        raise ConfigError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
+
+    # --- the field ------------------------------------------------------------------------------------------
+    @property
+    def field_limits(self) -> FieldLimits:
+        lo, hi = self.designer.limits.field_range_T(self.twin.field)
+        return FieldLimits(lo, hi)
+
+    def set_field(self, B_T, frame: str = "sensor", wait: bool = True) -> FieldResult | None:
+        """Put the field ``B_T`` (T, in ``frame``) on the sensor. Refused before any motion (``ConfigError``,
+        ``FieldUnreachable``) when it is beyond the magnet or has no free pose in this scene. Blocks until the
+        field is there and returns what was achieved; with ``wait=False`` returns at once (``is_ramping``,
+        ``wait``)."""
+        B_sensor = self.to_sensor(B_T, frame)
+        self._lock.acquire()
+        try:
+            self._stop.clear()
+            design = self._design(B_sensor)
+        except BaseException:
+            self._lock.release()
+            raise
+        if wait:
+            try:
+                return self._go(design, B_sensor, frame)
+            finally:
+                self._lock.release()
+        self._worker = _Worker(lambda: self._go(design, B_sensor, frame), self._lock.release)
+        return None
+
+    def is_ramping(self) -> bool:
+        """True while a ``set_field(..., wait=False)`` is moving the arm."""
+        return self._worker is not None and self._worker.is_alive()
+
+    def wait(self, timeout_s: float | None = None) -> FieldResult | None:
+        """Wait for the last non-blocking ``set_field``: its result, or the error that ended it."""
+        return None if self._worker is None else self._worker.result(timeout_s)
+
+    def get_field(self, hall_samples: int = HALL_SAMPLES) -> FieldReading:
+        with self._lock:
+            self._q = self.robot.joints()
+            reading = self.hall.read(hall_samples) if self.hall is not None else None
+        return FieldReading(self._q.copy(), self.twin.state(self._q).B_sensor,
+                            None if reading is None else reading.B_T)
+
+    def joints(self) -> np.ndarray:
+        """The arm's measured configuration (rad) after the last move."""
+        return self._q.copy()
+
+    def park(self) -> None:
+        """Move (planned, gated) to the Ned2's home pose."""
+        from twin.ned2 import HOME
+
+        with self._lock:
+            self._stop.clear()
+            self._move(HOME, "park")
+
+    def stop(self) -> None:
+        """Stop the arm where it is, from any thread; a move in progress ends with ``MotionStopped``."""
+        self._stop.set()
+        try:
+            self.robot.stop()
+        except Exception:  # noqa: BLE001 - the link may be what failed; the event stops the next command
+            pass
+
+    def close(self) -> None:
+        if self.is_ramping():
+            self.stop()
+            self._worker.join()
+        self.log.append({"type": "close", "requests": self._requests})
+        self.log.close()
+        for part in (self.hall, self.robot):
+            if part is not None:
+                part.close()
+
+    def __enter__(self) -> "VectorMagnet":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- the steps of a request ----------------------------------------------------------------------------
+    def _design(self, B_sensor):
+
+        lim = self.field_limits
+        magnitude = float(np.linalg.norm(B_sensor))
+        if not lim.min_T <= magnitude <= lim.max_T:
+            raise ConfigError(f"|B| = {magnitude * 1e3:.3f} mT is beyond this magnet at the sensor: "
+                              f"{lim.min_T * 1e3:.3f}-{lim.max_T * 1e3:.1f} mT (face clear of the sensor, in reach)")
+        design = self._choose(B_sensor)
+        if not design.within_tolerance:
+            raise FieldUnreachable(f"{np.round(B_sensor * 1e3, 3).tolist()} mT (sensor frame) has no free pose in "
+                                   f"scene {self.setup.scene}: {design.reason}")
+        return design
+
+    def _choose(self, B_sensor):
+        """The design's own choice (clearance and joint travel) of the first method with a pose that has room for
+        the sag correction (a pose right at the margin could not take the correcting command); failing that, the
+        first method's choice."""
+        from dataclasses import replace
+
+        from twin.design.auto import ORDER
+        from twin.design.base import choose
+
+        room = self.setup.margin_m + SAG_ROOM_M  # clearance_m is the distance to the nearest obstacle
+        fallback, reasons = None, []
+        for method in (ORDER if self.method == "auto" else (self.method,)):
+            c = self.designer.candidates(method, B_sensor)
+            good = [d for d in c.designs if d.within_tolerance]
+            roomy = [d for d in good if d.clearance_m >= room]
+            if roomy:
+                return self._named(choose(replace(c, designs=roomy), self._q))
+            if fallback is None and good:
+                fallback = replace(c, designs=good)
+            reasons.append(f"{method}: {c.reason or 'no design within tolerance'}")
+        return self._named(choose(fallback or replace(c, designs=[], reason="; ".join(reasons)), self._q))
+
+    def _named(self, design):
+        if self.method == "auto":
+            design.method = f"auto:{design.method}"
+        return design
+
+    def _go(self, design, B_sensor, frame) -> FieldResult:
+        t0 = time.perf_counter()
+        self._requests += 1
+        index = self._requests
+        self.log.append({"type": "field_request", "index": index, "frame": frame, "method": design.method,
+                         "B_target_mT": (B_sensor * 1e3).round(6).tolist(), "q_design": design.q.tolist()})
+        try:
+            self._move(design.q, f"field {index}")
+            q_cmd = self._correct_sag(design.q, B_sensor)
+            reading = self.hall.read(HALL_SAMPLES) if self.hall is not None else None
+            self._check_stop(index, q_cmd, B_sensor, reading)
+        except BaseException as err:
+            self._stopped(err)
+            raise
+        B_meas = None if reading is None else reading.B_T
+        return FieldResult(B_sensor, self.twin.state(self._q).B_sensor, B_meas, self._q.copy(), design.method,
+                           time.perf_counter() - t0)
+
+    def _move(self, q_target, label: str) -> None:
+        from bridge.motion import gated_path, send
+
+        where = f"to {label}"
+        q_now = self.robot.joints()
+        via = gated_path(self.twin, self.gate, q_now, q_target, self.speed, where=where)
+        self.log.append({"type": "move", "label": label, "from": q_now.tolist(), "to": np.asarray(q_target).tolist(),
+                         "n_via": len(via)})
+        send(self.robot, via, self.speed, stop=self._stop, where=where)
+        self.robot.settle(self.tolerances.settle_s)
+        self._q = self.robot.joints()
+
+    def _correct_sag(self, q_target, B_target) -> np.ndarray:
+        """Servos under the tool's weight stop short of their command; command the target plus what they fell
+        short by until the field predicted at the measured joints is where it should be. Returns the command."""
+        from bridge.motion import send
+
+        q_target = np.asarray(q_target, float)
+        q_cmd = q_target
+        for _ in range(SAG_ITERATIONS):
+            if _close(self.twin.state(self._q).B_sensor, B_target, SAG_GOAL_DEG, SAG_GOAL_T):
+                break
+            # a pose at the edge of the margin may not take the whole correction: as much of it as the gate allows
+            step = next((f * (q_target - self._q) for f in (1.0, 0.5, 0.25)
+                         if self.gate.allows(self._q, (q_cmd + f * (q_target - self._q))[None], self.speed)), None)
+            if step is None:
+                self.log.append({"type": "sag_correction_limited", "q_meas": self._q.tolist()})
+                break
+            q_cmd = q_cmd + step
+            send(self.robot, self.gate.check(self._q, q_cmd[None], self.speed, where="sag correction"), self.speed,
+                 stop=self._stop, where="sag correction")
+            self.robot.settle(self.tolerances.settle_s)
+            self._q = self.robot.joints()
+        return q_cmd
+
+    def _check_stop(self, index, q_cmd, B_target, reading) -> None:
+        from bridge.run import failed_check, stop_record
+
+        B_pred = self.twin.state(self._q).B_sensor
+        target = {"B_target_mT": (B_target * 1e3).round(6).tolist()}
+        record = stop_record(index, f"field {index}", q_cmd, self._q, B_pred, reading, target)
+        failure = failed_check(f"field {index}", record["tracking_error_rad"], reading, B_pred, self.tolerances)
+        if failure:
+            self.log.append({"type": "waypoint_failed", "reason": failure, **record})
+            raise FieldCheckFailed(failure)
+        self.log.append({"type": "waypoint", **record})
+
+    def _stopped(self, err: BaseException) -> None:
+        """The arm held where it is and the log told why, whatever ended the request."""
+        try:
+            self.robot.stop()
+        except Exception:  # noqa: BLE001 - the link may be what failed
+            pass
+        try:
+            self._q = self.robot.joints()
+        except Exception:  # noqa: BLE001
+            pass
+        reason = "interrupted (Ctrl-C)" if isinstance(err, KeyboardInterrupt) else str(err) or type(err).__name__
+        self.log.append({"type": "stop", "reason": reason, "kind": type(err).__name__})
+
+
+class FieldUnreachable(MagtwinError):
+    """No free pose makes the requested field in this scene; nothing moved."""
+
+
+class FieldCheckFailed(MagtwinError):
+    """The arm reached the pose but a check (tracking, Hall saturation, measured field) failed; it was stopped."""
+
+
+class _Worker(threading.Thread):
+    """A move in the background: its result or error kept for ``wait``; ``done`` runs when it ends."""
+
+    def __init__(self, fn, done):
+        super().__init__(daemon=True, name="magtwin-vector-magnet")
+        self._fn, self._done, self._result, self._error = fn, done, None, None
+        self.start()
+
+    def run(self) -> None:
+        try:
+            self._result = self._fn()
+        except BaseException as err:  # noqa: BLE001 - handed to whoever waits
+            self._error = err
+        finally:
+            self._done()
+
+    def result(self, timeout_s: float | None):
+        self.join(timeout_s)
+        if self.is_alive():
+            raise TimeoutError(f"the move is still going after {timeout_s:g} s")
+        if self._error is not None:
+            raise self._error
+        return self._result
+
+
+def _vector(B_T) -> np.ndarray:
+
+    try:
+        B = np.asarray(B_T, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError(f"a field is three numbers in tesla, got {B_T!r:.80}") from None
+    if B.shape != (3,) or not np.all(np.isfinite(B)):
+        raise ConfigError(f"a field is three finite numbers in tesla, got {B.tolist()!r:.80}")
+    return B
+
+
+def _close(B, B_target, angle_deg: float, magnitude_T: float) -> bool:
+    from twin.rotations import angle_between
+
+    return (np.degrees(angle_between(B, B_target)) <= angle_deg
+            and abs(np.linalg.norm(B) - np.linalg.norm(B_target)) <= magnitude_T)
+
+
+def _setup(scene, setup, calibration):
+    from twin.setup import Setup
+
+    if setup is not None and scene is not None:
+        raise ConfigError("give a scene or a whole setup, not both")
+    setup = setup or Setup(scene=scene or "free")
+    if calibration is None:
+        return setup
+    from calibration.calfile import apply_calibration, load_calibration
+
+    return apply_calibration(setup, load_calibration(calibration))
+
+
+def _connect(robot, client, hall, twin):
+    from bridge.connect import connect_hall, connect_robot
+
+    link = connect_robot(robot, client, twin.setup) if isinstance(robot, str) else robot
+    try:
+        sensor = connect_hall(hall, twin, link) if isinstance(hall, (str, Path)) else hall
+    except BaseException:
+        if isinstance(robot, str):
+            link.close()
+        raise
+    return link, sensor
+
+
+def _open_log(log_dir, twin, robot_name: str, calibration):
+    from bridge.runlog import LOG_NAME, RunLog, check_new_log
+    from twin.assets import magtwin_home
+    from twin.plans import setup_fingerprint
+
+    if log_dir is None:
+        log_dir = magtwin_home() / "sessions" / f"{time.strftime('%Y%m%d-%H%M%S')}-{threading.get_native_id()}"
+    path = Path(log_dir) / LOG_NAME
+    check_new_log(path)
+    log = RunLog(path)
+    log.append({"type": "start", "session": "vector_magnet", "plan_sha256": None, "robot": robot_name,
+                "setup": setup_fingerprint(twin, None if calibration is None else str(calibration))})
+    return log

@@ -1,0 +1,128 @@
+"""VectorMagnet on the simulated arm: fields reached at the measured joints, refusals before motion, stop from
+another thread, frames, the session log."""
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import magtwin
+from bridge.runlog import read_records
+from twin.hall_model import HallModel
+from twin.targets import direction
+
+
+@pytest.fixture(scope="module")
+def magnet(tmp_path_factory):
+    with magtwin.VectorMagnet(robot="sim", scene="confocal", hall="sim",
+                              log_dir=tmp_path_factory.mktemp("session")) as m:
+        yield m
+
+
+def _records(m, kind):
+    return [r for r in read_records(m.log.path) if r["type"] == kind]
+
+
+def test_twenty_octant_fields_are_reached_at_the_measured_joints(magnet):
+    rng = np.random.default_rng(11)
+    hall = HallModel()
+    bound = 5 * hall.sample_sigma_T / np.sqrt(8) + hall.lsb_T  # eight averaged samples, per axis
+    before = len(_records(magnet, "waypoint"))
+    for _ in range(20):
+        B = 5e-3 * direction(*rng.uniform(0, np.pi / 2, 2))
+        r = magnet.set_field(B)
+        assert r.within_tolerance, (r.angle_error_deg, r.magnitude_error_T)
+        np.testing.assert_allclose(r.B_predicted_T, magnet.twin.state(magnet.joints()).B_sensor, atol=1e-12)
+        np.testing.assert_array_equal(r.q_rad, magnet.joints())
+        assert np.all(np.abs(r.B_measured_T - r.B_predicted_T) <= bound)
+    assert magnet.gate.refused == 0
+    waypoints = _records(magnet, "waypoint")[before:]
+    assert len(waypoints) == 20 and all(len(w["B_meas_mT"]) == 3 for w in waypoints)
+    assert len(_records(magnet, "field_request")) >= 20 and len(_records(magnet, "move")) >= 20
+
+
+def test_the_servo_sag_is_corrected(magnet):
+    """Without the correction the sim arm's servos stop about a milliradian short; with it the predicted field at
+    the measured joints is within 0.05 deg of the target."""
+    B = 5e-3 * direction(np.radians(40), np.radians(50))
+    r = magnet.set_field(B)
+    design_q = np.array(_records(magnet, "field_request")[-1]["q_design"])
+    assert r.angle_error_deg <= 0.06
+    assert np.max(np.abs(magnet.joints() - design_q)) < 5e-4  # where the design wanted it, sag removed
+    last = _records(magnet, "waypoint")[-1]
+    assert np.max(np.abs(np.array(last["q_cmd"]) - design_q)) > 2e-4  # ... by commanding beyond it
+
+
+def test_an_unreachable_field_and_one_above_the_limit_are_refused_before_motion(magnet):
+    q0, moves = magnet.joints(), len(_records(magnet, "move"))
+    with pytest.raises(magtwin.FieldUnreachable, match="no free pose") as err:
+        magnet.set_field([0.0, 0.0, 20e-3])  # straight up at 20 mT: every pose collides in this scene
+    assert "\n" not in str(err.value)
+    with pytest.raises(magtwin.ConfigError, match="beyond this magnet") as err:
+        magnet.set_field([0.0, 0.0, 0.5])
+    assert "\n" not in str(err.value)
+    for bad in ([1e-3, np.nan, 0], [1, 2], "five"):
+        with pytest.raises(magtwin.ConfigError):
+            magnet.set_field(bad)
+    with pytest.raises(magtwin.ConfigError, match="frame"):
+        magnet.set_field([0, 0, 5e-3], frame="lab")
+    np.testing.assert_array_equal(magnet.joints(), q0)
+    assert len(_records(magnet, "move")) == moves
+
+
+def test_frames_world_and_nv(magnet):
+    B_world = np.array([3e-3, 2e-3, -3e-3])
+    r = magnet.set_field(B_world, frame="world")
+    np.testing.assert_allclose(r.B_target_T, magnet.twin.sensor_rot.T @ B_world)
+    with pytest.raises(magtwin.ConfigError, match="set_nv_axis"):
+        magnet.set_field([0, 0, 5e-3], frame="nv")  # no NV axis yet
+    axis = magnet.set_nv_axis(alpha_y_deg=35.26, alpha_z_deg=45.0)
+    r = magnet.set_field([0.0, 0.0, 5e-3], frame="nv")
+    np.testing.assert_allclose(r.B_target_T, 5e-3 * axis, atol=1e-15)
+    assert r.within_tolerance
+
+
+def test_a_background_move_can_be_waited_for(magnet):
+    B = 5e-3 * direction(np.radians(20), np.radians(70))
+    assert magnet.set_field(B, wait=False) is None
+    r = magnet.wait(60)
+    assert not magnet.is_ramping() and r.within_tolerance
+
+
+def test_stop_from_another_thread_ends_a_move_safely(tmp_path):
+    """A real-time simulated arm, stopped from a second thread half-way: the move ends with MotionStopped, the
+    arm holds short of the target, the log says why, and the magnet takes the next request."""
+    from bridge.sim_robot import SimRobot
+    from twin import Setup
+
+    robot = SimRobot(Setup(scene="confocal"), time_scale=1.0)
+    with magtwin.VectorMagnet(robot=robot, scene="confocal", log_dir=tmp_path / "s") as m:
+        B = 5e-3 * direction(np.radians(60), np.radians(10))
+        m.set_field(B, wait=False)
+        time.sleep(0.4)
+        assert m.is_ramping()
+        threading.Thread(target=m.stop).start()
+        with pytest.raises((magtwin.MotionStopped, magtwin.MagtwinError), match="stop"):
+            m.wait(30)
+        stops = [r for r in read_records(m.log.path) if r["type"] == "stop"]
+        assert stops and "stop" in stops[-1]["reason"]
+        held = robot.joints()
+        time.sleep(0.3)
+        assert np.max(np.abs(robot.joints() - held)) < 2e-3  # holding, not still moving
+        robot.time_scale = 0.0
+        assert m.set_field(B).within_tolerance
+
+
+def test_the_session_log_is_a_run_log(magnet, tmp_path):
+    """``magtwin runlog csv`` reads a session like a run: the Hall data of every reached field."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "magtwin", "runlog", "csv", str(magnet.log.path.parent), "--out",
+                          str(tmp_path / "hall.csv")], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    rows = (tmp_path / "hall.csv").read_text().strip().splitlines()
+    assert len(rows) - 1 == len(_records(magnet, "waypoint"))
+    first = json.loads((magnet.log.path).read_text().splitlines()[0])
+    assert first["type"] == "start" and first["session"] == "vector_magnet"
