@@ -9,7 +9,7 @@ field at the sensor up to the pose dependence of the arm's own errors (docs/budg
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -47,7 +47,7 @@ def arm_bodies(model, site_id: int) -> list[int]:
 def tilted_sources(sources: CylinderSources, rot: np.ndarray, scale: float) -> CylinderSources:
     """The same cylinders with every polarization turned by ``rot`` (magnet frame) and scaled."""
     pol = np.einsum("kji,jl,klm,km->ki", sources.rotations, rot, sources.rotations, sources.polarizations)
-    return CylinderSources(sources.positions, sources.rotations, sources.dimensions, pol * scale)
+    return replace(sources, polarizations=pol * scale)  # the same kind of sources (cylinders or cuboids)
 
 
 class BenchKinematics:

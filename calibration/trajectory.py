@@ -19,6 +19,7 @@ FIELDS_T = (5e-3, 10e-3)
 
 
 def calibration_trajectory(twin, alpha_z_deg=ALPHA_Z_DEG, fields_T=FIELDS_T, ik: PoseIK | None = None) -> list[Stop]:
+    twin.setup.tool.require_axial("the calibration trajectory")
     ik = ik or PoseIK(twin)
     limits = distance_limits(twin)
     stops, q_prev = [], None

@@ -20,6 +20,8 @@ class ExperimentSection(_Strict):
     name: str = "paper rehearsal"
     seed: int = 7
     scene: str = "confocal"
+    # paper: the seed paper's whole experiment; track, sweep, session: the experiments beyond it
+    kind: Literal["paper", "track", "sweep", "session"] = "paper"
 
 
 class ToolSection(_Strict):
@@ -58,6 +60,33 @@ class NVSection(_Strict):
         return v
 
 
+class TrackSection(_Strict):
+    """``kind = "track"``: a tumbling NV followed (``magtwin track``)."""
+
+    diffusion_deg2_per_s: float = Field(0.1, ge=0, le=100)
+    duration_s: float = Field(120.0, gt=0, le=86_400)
+    odmr_s: float = Field(2.0, ge=0.01, le=600)
+    odmr_noise_MHz: float = Field(0.2, gt=0, le=100)
+    field_mT: list[float] = Field(default_factory=lambda: [5.0, 20.0], min_length=2, max_length=2)
+    axis_deg: list[float] = Field(default_factory=lambda: [50.0, 40.0], min_length=2, max_length=2)
+
+
+class SweepSection(_Strict):
+    """``kind = "sweep"``: the field turned through a plane with the wrist roll (``magtwin sweep``), then run on
+    the simulated arm with the Hall sensor reading every step."""
+
+    plane: Literal["xy", "yz", "zx"] = "xy"
+    range_deg: list[float] = Field(default_factory=lambda: [-220.0, 50.0], min_length=2, max_length=2)
+    step_deg: float = Field(10.0, gt=0, le=180)
+    field_mT: float = Field(5.0, gt=0, le=1000)
+
+
+class SessionSection(_Strict):
+    """``kind = "session"``: many sites, each NV axis found and the field aligned (``magtwin session``)."""
+
+    file: str = ""  # a session .toml; empty: assets/sessions/confocal_5_sites.toml
+
+
 class RobotSection(_Strict):
     connection: str = "sim"
     client: Literal["pyniryo", "pyniryo2"] = "pyniryo"
@@ -76,6 +105,9 @@ class Experiment(_Strict):
     nv: NVSection = NVSection()
     robot: RobotSection = RobotSection()
     hall: HallSection = HallSection()
+    track: TrackSection = TrackSection()
+    sweep: SweepSection = SweepSection()
+    session: SessionSection = SessionSection()
 
 
 def load_experiment(path: Path | str | None = None, scene: str | None = None) -> Experiment:
@@ -91,6 +123,16 @@ def load_experiment(path: Path | str | None = None, scene: str | None = None) ->
         scene_path(exp.experiment.scene)
     except AssetError as err:
         raise ConfigError(f"{path}: experiment.scene: {err}") from None
-    if exp.tool.file and not Path(exp.tool.file).is_file():
-        raise ConfigError(f"{path}: tool.file: {exp.tool.file} does not exist")
-    return exp
+    tool = _beside(path, exp.tool.file, "tool.file")
+    session = _beside(path, exp.session.file, "session.file")
+    return exp.model_copy(update={"tool": ToolSection(file=tool), "session": SessionSection(file=session)})
+
+
+def _beside(path: Path, name: str, key: str) -> str:
+    """A file the experiment names: as given (from the working folder), else beside the experiment file."""
+    if not name:
+        return name
+    for candidate in (Path(name), path.parent / name):
+        if candidate.is_file():
+            return str(candidate)
+    raise ConfigError(f"{path}: {key}: {name} does not exist (here or beside the experiment file)")

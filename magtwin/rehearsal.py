@@ -430,6 +430,10 @@ def rehearse_job(experiment_path=None, *, scene=None, out="rehearsal", rerun=Non
     from magtwin.jobs import JobResult
 
     exp = load_experiment(experiment_path, scene=scene)
+    if exp.experiment.kind != "paper":
+        from magtwin.rehearse_beyond import beyond_job
+
+        return beyond_job(exp, out)
     r = rehearse(exp, out, recorder_target=rerun)
     s = r.summary()
     c, sc, a, f = s["calibration"], s["scan"], s["nv"]["adaptive"], s["final"]

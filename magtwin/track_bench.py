@@ -2,6 +2,8 @@
 tracker and its two baselines against the same NV, the report (docs/nv.md section 7)."""
 from __future__ import annotations
 
+import hashlib
+
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +54,16 @@ class TrackBench:
     axis_deg: tuple = DEFAULT_AXIS_DEG
     robot: str = "sim"
     client: str = "pyniryo"
+    setup_file: str = ""  # a setup .toml (e.g. magtwin place's best_setup.toml): base pose and magnet; scene wins
+
+    def setup(self):
+        """The bench's Setup: the setup file's with ``scene`` over it, or the scene alone."""
+        from twin.setup import Setup
+        from twin.setup_file import SetupOptions, build_setup
+
+        if not self.setup_file:
+            return Setup(scene=self.scene)
+        return build_setup(SetupOptions(setup_file=self.setup_file, scene=self.scene))[0]
 
 
 def run_strategies(bench: TrackBench, out: Path, log, resumed: dict | None = None) -> dict[str, tuple[TrackRun, np.ndarray]]:
@@ -82,7 +94,7 @@ def _run_one(bench: TrackBench, name: str, nv, done: list, out: Path, kw: dict) 
     from bridge.runlog import next_attempt_dir
     from magtwin.instrument import VectorMagnet
 
-    with VectorMagnet(bench.robot, scene=bench.scene, client=bench.client, speed=SPEED, prefer="travel",
+    with VectorMagnet(bench.robot, setup=bench.setup(), client=bench.client, speed=SPEED, prefer="travel",
                       log_dir=next_attempt_dir(out / f"session_{name}")) as vm:
         odmr = SimODMR(nv, vm.robot, bench.odmr_s, bench.noise_Hz, [bench.seed + 2, len(done)] if done else bench.seed + 2)
         # where every strategy starts, before the clock: along its estimate, as strong as it goes
@@ -194,16 +206,17 @@ def _header(bench: TrackBench) -> dict:
     inputs = {"scene": bench.scene, "D_rad2_per_s": bench.D_rad2_per_s, "duration_s": bench.duration_s,
               "odmr_s": bench.odmr_s, "noise_Hz": bench.noise_Hz, "field_range_T": list(bench.field_range_T),
               "seed": bench.seed, "axis_deg": list(bench.axis_deg), "robot": bench.robot}
+    if bench.setup_file:  # (a log made without one keeps its digest)
+        inputs["setup_sha256"] = hashlib.sha256(Path(bench.setup_file).read_bytes()).hexdigest()
     return {"type": "track", **inputs, "inputs_sha256": inputs_digest(inputs)}
 
 
 def _record(runs: dict, bench: TrackBench, target) -> None:
     """The tracker's run in rerun: true and estimated axis, field, cone over time."""
     from twin.recording import Recorder
-    from twin.setup import Setup
     from twin.twin import Twin
 
-    twin = Twin(Setup(scene=bench.scene))
+    twin = Twin(bench.setup())
     steps = runs["track"][0].steps
     rec = Recorder(target)
     try:

@@ -109,7 +109,7 @@ def _accepted(tmp_path_factory, name: str, doc, loader):
 
 
 TOOL_TABLES = {"magnet": ["diameter_mm", "length_mm", "grade", "polarization_T", "hole", "hole_diameter_mm", "count",
-                          "polarity"],
+                          "polarity", "shape", "size_mm", "magnetisation", "magnetisation_axis"],
                "holder": ["flange_diameter_mm", "flange_thickness_mm", "shaft_diameter_mm", "shaft_length_mm",
                           "density_kg_m3"]}
 
@@ -121,6 +121,24 @@ def test_tool_files(tmp_path_factory, doc):
 
     tool = _accepted(tmp_path_factory, "t.toml", doc, load_tool)
     assert tool is None or (0 < tool.mass_kg <= 0.3 and math.isfinite(tool.moment_Am2))
+
+
+def _catalogue(entries: list[dict]) -> str:
+    return "".join("[[magnet]]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in e.items()) for e in entries)
+
+
+catalogue_entry = st.dictionaries(st.sampled_from(TOOL_TABLES["magnet"] + ["name", "unknown_key"]),
+                                  st.one_of(toml_scalar, st.sampled_from(["cuboid", "diametric", "N52", "none"])),
+                                  max_size=8)
+
+
+@fuzz(600)
+@given(doc=st.one_of(st.lists(catalogue_entry, max_size=4).map(_catalogue), st.text(max_size=200)))
+def test_magnet_catalogues(tmp_path_factory, doc):
+    from twin.magnet_catalogue import read_catalogue
+
+    magnets = _accepted(tmp_path_factory, "c.toml", doc, read_catalogue)
+    assert magnets is None or all(0 < m.tool.mass_kg <= 0.3 and m.name.strip() for m in magnets)
 
 
 SETUP_TABLES = {"setup": ["scene", "margin_mm", "calibration"], "base": ["xy_mm", "yaw_deg"],
@@ -136,8 +154,10 @@ def test_setup_files(tmp_path_factory, doc):
     _accepted(tmp_path_factory, "s.toml", doc, read_setup_file)
 
 
-EXPERIMENT_TABLES = {"experiment": ["name", "seed", "scene"], "bench": ["sensor_offset_mm", "sensor_rotation_deg",
-                                                                        "polarization_error"],
+EXPERIMENT_TABLES = {"experiment": ["name", "seed", "scene", "kind"], "bench": ["sensor_offset_mm", "sensor_rotation_deg",
+                                                                                "polarization_error"],
+                     "track": ["diffusion_deg2_per_s", "duration_s", "odmr_s", "odmr_noise_MHz", "field_mT", "axis_deg"],
+                     "sweep": ["plane", "range_deg", "step_deg", "field_mT"], "session": ["file"],
                      "noise": ["hall_noise_mT", "hall_lsb_mT", "hall_samples", "odmr_counts"],
                      "targets": ["field_mT", "step_deg", "final_field_mT"], "nv": ["D_GHz", "Pi_MHz", "axis"],
                      "robot": ["connection", "client"], "hall": ["connection"]}
@@ -345,7 +365,9 @@ NUMBER_OPTIONS = [("scan", "--step-deg"), ("scan", "--field-mT"), ("scan", "--se
                   ("workspace", "--voxel-mm"), ("plan", "--timeout-s"), ("design", "--step-deg"),
                   ("emulate ned2", "--port"), ("emulate ned2", "--time-scale"), ("run", "--speed"),
                   ("info", "--margin-mm"), ("info", "--polarization-T"), ("info", "--magnet-count"),
-                  ("odmr fit", "--D-GHz"), ("calibrate plan", "--noise-mT"), ("design", "--workers")]
+                  ("odmr fit", "--D-GHz"), ("calibrate plan", "--noise-mT"), ("design", "--workers"),
+                  ("sweep", "--step-deg"), ("sweep", "--field-mT"), ("place", "--grid-mm"), ("place", "--seed"),
+                  ("place", "--yaw-step-deg"), ("place", "--step-deg"), ("place", "--workers")]
 
 
 @fuzz(1500)

@@ -82,6 +82,25 @@ def test_plan_is_tied_to_the_robot_base_pose(planned):
         check_setup({"setup": old}, moved)
 
 
+def test_plan_is_tied_to_the_magnets_shape_and_magnetisation(planned):
+    """A plan made before magnets had a shape counts as made for an axial cylinder; a bar is another tool."""
+    import copy
+
+    from twin.config import parse_tool
+
+    _, _, path = planned
+    plan = Plan.load(path)
+    old = copy.deepcopy(plan.setup)
+    for key in ("shape", "size_m", "magnetisation", "magnetisation_axis"):
+        old["tool"]["magnet"].pop(key)
+    check_setup({"setup": old}, setup_fingerprint(Twin(Setup(scene="confocal"))))
+    bar = parse_tool({"magnet": {"shape": "cuboid", "size_mm": [20, 30, 20]}})
+    diametric = parse_tool({"magnet": {"magnetisation": "diametric"}})
+    for tool in (bar, diametric):
+        with pytest.raises(PlanError, match="another magnet tool"):
+            check_setup({"setup": old}, setup_fingerprint(Twin(Setup(scene="confocal", tool=tool))))
+
+
 def test_bad_plan_files(tmp_path):
     (tmp_path / "junk.json").write_text("{not json")
     (tmp_path / "other.json").write_text(json.dumps({"format": "something"}))

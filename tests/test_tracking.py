@@ -120,6 +120,24 @@ def test_track_command_keys(tmp_path):
         "track", "hold", "refit"}
 
 
+def test_track_takes_a_setup_file_and_ties_its_log_to_it(tmp_path):
+    """``--setup`` (e.g. magtwin place's best_setup.toml): its scene, base and magnet; a resume needs the same."""
+    setup = tmp_path / "best_setup.toml"
+    setup.write_text('[setup]\nscene = "free"\n\n[base]\nxy_mm = [20.0, -30.0]\nyaw_deg = 5.0\n\n'
+                     '[magnet]\ndiameter_mm = 40.0\nlength_mm = 20.0\ngrade = "N52"\nhole = "none"\n')
+    out = tmp_path / "t"
+    r = subprocess.run([*MAGTWIN, "track", "--setup", str(setup), "--diffusion-deg2-per-s", "0.1", "--duration-s",
+                        "8", "--out", str(out), "--json"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["scene"] == "free"
+    header = json.loads((out / "track.jsonl").read_text().splitlines()[0])
+    assert len(header["setup_sha256"]) == 64
+    setup.write_text(setup.read_text().replace("yaw_deg = 5.0", "yaw_deg = 6.0"))
+    again = subprocess.run([*MAGTWIN, "track", "--setup", str(setup), "--diffusion-deg2-per-s", "0.1", "--duration-s",
+                            "8", "--out", str(out), "--resume"], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
+
+
 def test_track_refuses_bad_numbers_in_one_line(tmp_path):
     r = subprocess.run([*MAGTWIN, "track", "--diffusion-deg2-per-s", "-1", "--duration-s", "10", "--out",
                         str(tmp_path / "t")], capture_output=True, text=True, timeout=120)

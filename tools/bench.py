@@ -506,6 +506,73 @@ def track(duration_s: float = 600.0) -> dict:
     return out
 
 
+def _place_tasks(n: int):
+    """n setups of the confocal screen (5 mT octant, 15-degree grid, default catalogue) whose base stands free of
+    the scene (a refused setup costs nothing), spread over the lattice."""
+    from magtwin.jobs.place_job import place_spec
+    from twin.magnet_catalogue import default_catalogue
+    from twin.setup import Setup
+    from twin.setup_score import base_overlap
+    from twin.setup_search import screen_tasks
+    from twin.twin import Twin
+
+    spec = place_spec(Setup(scene="confocal"), default_catalogue(), step_deg=7.5)
+    tasks, _ = screen_tasks(spec, Twin(spec.setup))
+    free = [t for t in tasks if base_overlap(Twin(t.setup)) is None]
+    return free[::max(1, len(free) // n)][:n]
+
+
+def _spin(n: int = 20_000_000) -> float:
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(n):
+        total += i
+    return time.perf_counter() - t0
+
+
+def _cpu_ceiling() -> float:
+    """The machine's own ratio for two CPU-bound processes against one (what 2 workers can give at best)."""
+    import multiprocessing as mp
+
+    alone = _spin()
+    with mp.get_context("spawn").Pool(2) as pool:
+        t0 = time.perf_counter()
+        pool.map(_spin, [20_000_000, 20_000_000])
+        both = time.perf_counter() - t0
+    return 2 * alone / both
+
+
+def place_scaling(n: int = 16) -> dict:
+    """Setups evaluated per second by ``magtwin place``'s task pool on 1 and 2 local worker processes (the same n
+    confocal setups, screened on a 15-degree octant at 5 mT; the results must be identical), and on a local Dask
+    cluster of 2 worker processes."""
+    from twin.setup_score import evaluate_setup
+    from twin.task_pool import map_tasks
+
+    tasks = _place_tasks(n)
+    rates, results = {}, {}
+    for workers in (1, 2):
+        # one worker is one core: this process as a worker (the field plugin's batches then use one thread)
+        os.environ["MAGTWIN_IN_WORKER"] = "1" if workers == 1 else ""
+        t0 = time.perf_counter()
+        results[workers] = map_tasks(evaluate_setup, tasks, workers=workers)
+        rates[workers] = len(tasks) / (time.perf_counter() - t0)
+    os.environ.pop("MAGTWIN_IN_WORKER")
+    same = [(r.coverage, r.clearance_mm) for r in results[1]] == [(r.coverage, r.clearance_mm) for r in results[2]]
+    out = {"n_setups": len(tasks), "setups_per_s_1": rates[1], "setups_per_s_2": rates[2],
+           "ratio": rates[2] / rates[1], "identical": same, "machine_ratio_2_processes": _cpu_ceiling()}
+    try:
+        from distributed import LocalCluster
+    except ImportError:
+        return out
+    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cluster:
+        t0 = time.perf_counter()
+        dask_results = map_tasks(evaluate_setup, tasks, dask=cluster.scheduler_address)
+        out["setups_per_s_dask_2"] = len(tasks) / (time.perf_counter() - t0)
+    out["dask_identical"] = [r.coverage for r in dask_results] == [r.coverage for r in results[1]]
+    return out
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "import_time": import_time,
     "field_throughput": field_throughput,
@@ -518,6 +585,7 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "design_grid": design_grid,
     "coverage": coverage,
     "track": track,
+    "place_scaling": place_scaling,
 }
 
 

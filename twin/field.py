@@ -1,15 +1,16 @@
 """Field of the magnet tool: a functional core on arrays, SI units (m, T, A m^2).
 
-Sources are described in the **magnet frame** (origin at the centre of the stack, x = magnetisation axis =
-tool x). A hole is modelled as a cylinder of opposite polarization superposed on the magnet:
+Sources are described in the **magnet frame** (origin at the centre of the stack, axes = tool axes; the
+magnetisation along x for the axial tools, along y or z for the transverse ones). A cuboid tool is its cuboids
+(``CuboidSources``, edges along the magnet axes); a cylinder tool its cylinders, where a hole is modelled as a cylinder of opposite polarization superposed on the magnet:
 * axial bore: a coaxial cylinder, exactly equal to a 360-degree ``CylinderSegment``;
 * radial cross-hole: a cylinder along magnet y whose length is set so that its volume equals the true hole
   volume (the intersection of the two cylinders). The moment is then exact; the near field of the hole's two
   lens-shaped ends is approximated, a negligible effect at working distances (hole volume is 0.2 % of the
   default magnet).
 
-Every evaluation of N magnet poses is one ``magpylib.func.cylinder_field`` call over N x (number of source
-cylinders) instances: no Python loop over poses.
+Every evaluation of N magnet poses is one ``magpylib.func.cylinder_field`` (or ``cuboid_field``) call over
+N x (number of sources) instances: no Python loop over poses.
 
 Derivation (docs/field.md sections 2-3) of the frame handling: a cylinder k sits at x_k with rotation R_k in the magnet frame, the magnet at
 p with rotation R in the world. An observer o is at u_k = R_k^T (R^T (o - p) - x_k) in the cylinder's frame,
@@ -44,39 +45,67 @@ class CylinderSources:
     rotations: np.ndarray
     dimensions: np.ndarray
     polarizations: np.ndarray
+    kind = "cylinder"
 
     def __len__(self) -> int:
         return len(self.positions)
 
     @property
+    def volumes(self) -> np.ndarray:
+        return np.pi * (self.dimensions[:, 0] / 2) ** 2 * self.dimensions[:, 1]
+
+    @property
     def moment_vector(self) -> np.ndarray:
-        """Total dipole moment in the magnet frame, sum of M V over the cylinders."""
-        volumes = np.pi * (self.dimensions[:, 0] / 2) ** 2 * self.dimensions[:, 1]
+        """Total dipole moment in the magnet frame, sum of M V over the sources."""
         pol_magnet = np.einsum("kij,kj->ki", self.rotations, self.polarizations)
-        return (pol_magnet * volumes[:, None]).sum(0) / MU0
+        return (pol_magnet * self.volumes[:, None]).sum(0) / MU0
+
+
+@dataclass(frozen=True)
+class CuboidSources(CylinderSources):
+    """k cuboids in the magnet frame: as ``CylinderSources``, with dimensions the three sides (k,3)."""
+
+    kind = "cuboid"
+
+    @property
+    def volumes(self) -> np.ndarray:
+        return np.prod(self.dimensions, axis=1)
+
+
+def _local(R: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """A magnet-frame polarization in a source's own frame (R: source -> magnet), rounding-level terms of the
+    90-degree rotations dropped (so an axial cylinder's polarization is exactly along its axis)."""
+    out = R.T @ J
+    out[np.abs(out) < 1e-12 * np.abs(J).max()] = 0.0
+    return out + 0.0  # no -0.0 in the plugin's configuration
 
 
 def tool_sources(tool: ToolSpec) -> CylinderSources:
     m = tool.magnet
-    J = tool.sign * m.polarization_T
+    J = m.polarization_T * tool.polarization_direction  # magnet frame
+    centres = [np.array([(i - (tool.count - 1) / 2) * m.extent_x_m, 0.0, 0.0]) for i in range(tool.count)]
+    if m.shape == "cuboid":
+        k = tool.count
+        return CuboidSources(np.array(centres), np.tile(np.eye(3), (k, 1, 1)), np.tile(m.size_m, (k, 1)),
+                             np.tile(J, (k, 1)))
     pos, rot, dim, pol = [], [], [], []
-    for i in range(tool.count):
-        centre = np.array([(i - (tool.count - 1) / 2) * m.length_m, 0.0, 0.0])
-        pos.append(centre), rot.append(_Z_TO_X), dim.append((m.diameter_m, m.length_m)), pol.append((0, 0, J))
+    for centre in centres:
+        pos.append(centre), rot.append(_Z_TO_X), dim.append((m.diameter_m, m.length_m)), pol.append(_local(_Z_TO_X, J))
         if m.hole == "axial":
             pos.append(centre), rot.append(_Z_TO_X), dim.append((m.hole_diameter_m, m.length_m))
-            pol.append((0, 0, -J))
+            pol.append(_local(_Z_TO_X, -J))
         elif m.hole == "radial":
             # Local z of this cylinder is magnet y; magnet x is its local x.
             length = m.hole_volume_m3 / (np.pi * (m.hole_diameter_m / 2) ** 2)
             pos.append(centre), rot.append(_Z_TO_Y), dim.append((m.hole_diameter_m, length))
-            pol.append((-J, 0, 0))
+            pol.append(_local(_Z_TO_Y, -J))
     return CylinderSources(np.array(pos, float), np.array(rot, float), np.array(dim, float), np.array(pol, float))
 
 
 def cylinder_field(sources: CylinderSources, observers: np.ndarray, magnet_pos: np.ndarray,
                    magnet_rot: np.ndarray) -> np.ndarray:
-    """Exact B (T, world frame) at ``observers`` (N,3) for N magnet poses (positions (N,3), rotations (N,3,3)).
+    """Exact B (T, world frame) at ``observers`` (N,3) for N magnet poses (positions (N,3), rotations (N,3,3)),
+    of cylinders or cuboids (the sources' kind).
 
     Observers are moved into each cylinder's own frame here (two small matrix products), so magpylib gets
     sources at the origin with no orientation: this skips N x k scipy Rotation objects, the costliest part of
@@ -85,7 +114,8 @@ def cylinder_field(sources: CylinderSources, observers: np.ndarray, magnet_pos: 
     # Elementwise products, not stacked matmul: numpy's batched 3x3 matmul is several times slower.
     obs_magnet = ((observers - magnet_pos)[:, :, None] * magnet_rot).sum(axis=1)  # R^T (o - p)
     obs_local = np.stack([(obs_magnet - x) @ Rk for x, Rk in zip(sources.positions, sources.rotations)], axis=1)
-    B_local = magpy.func.cylinder_field(
+    kernel = magpy.func.cuboid_field if sources.kind == "cuboid" else magpy.func.cylinder_field
+    B_local = kernel(
         field="B",
         observers=obs_local.reshape(n * k, 3),
         dimensions=np.tile(sources.dimensions, (n, 1)),
@@ -124,6 +154,12 @@ class ToolField:
     @classmethod
     def from_tool(cls, tool: ToolSpec, background_T=(0.0, 0.0, 0.0)) -> "ToolField":
         return cls(tool_sources(tool), np.asarray(background_T, float))
+
+    @property
+    def transverse(self) -> bool:
+        """Magnetised across the magnet x axis (the tool axis): the field at the sensor turns with the roll."""
+        m = self.sources.moment_vector
+        return bool(abs(m[0]) < 0.5 * np.linalg.norm(m))
 
     def world(self, observers, magnet_pos, magnet_rot, model: FieldModel = "exact") -> np.ndarray:
         """B (T, world frame) at observers (N,3) or (3,) for N magnet poses; broadcast like numpy."""

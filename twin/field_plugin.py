@@ -125,9 +125,9 @@ def source_records(field, model: str = "exact") -> np.ndarray:
     if model == "dipole":
         return np.concatenate([[KIND_DIPOLE], np.zeros(3), np.eye(3).ravel(), np.zeros(3),
                                MU0 / (4 * np.pi) * s.moment_vector])[None]
-    dims = np.column_stack([s.dimensions, np.zeros(len(s))])
-    return np.column_stack([np.full(len(s), KIND_CYLINDER), s.positions, s.rotations.reshape(-1, 9), dims,
-                            s.polarizations])
+    dims = np.column_stack([s.dimensions, np.zeros((len(s), 3 - s.dimensions.shape[1]))])
+    kind = KIND_CUBOID if s.kind == "cuboid" else KIND_CYLINDER
+    return np.column_stack([np.full(len(s), kind), s.positions, s.rotations.reshape(-1, 9), dims, s.polarizations])
 
 
 def plugin_config(field, magnet_site: str, frames=tuple(SENSOR_NAMES), model: str = "exact") -> dict[str, str]:

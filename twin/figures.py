@@ -234,3 +234,56 @@ def rehearsal_figures(summary: dict, out: Path) -> list[Path]:
     ax.legend()
     paths.append(save_figure(fig, out / "nv.png"))
     return paths
+
+
+def placement_heatmap(result, path: Path, title: str = "") -> Path:
+    """``magtwin place``: the screened coverage at each base position (best over magnets and yaws), refused
+    positions grey, the refinement's setups as dots; the best base, the given base and the sensor marked."""
+    best_at: dict = {}
+    for s in result.evaluated:
+        if s.stage == "screen":
+            key = s.base_xy_mm
+            best_at[key] = max(best_at.get(key, -1.0), -1.0 if s.refused else s.coverage)
+    fig, ax = _subplots(figsize=(7.5, 7), constrained_layout=True)
+    ax.set_facecolor("0.93")
+    pts = np.array(list(best_at), float).reshape(-1, 2)
+    cov = np.array(list(best_at.values()), float)
+    free = cov >= 0
+    art = ax.scatter(pts[free, 0], pts[free, 1], c=100 * cov[free], cmap="viridis", vmin=0, vmax=100, marker="s",
+                     s=220, edgecolors="none")
+    ax.scatter(pts[~free, 0], pts[~free, 1], c="0.75", marker="x", s=40, label="base overlaps the scene")
+    refined = np.array([s.base_xy_mm for s in result.evaluated if s.stage == "refine" and not s.refused],
+                       float).reshape(-1, 2)
+    ax.scatter(refined[:, 0], refined[:, 1], c="k", s=6, label="refinement")
+    b, g = result.best.base_xy_mm, result.default.base_xy_mm
+    ax.scatter([b[0]], [b[1]], marker="*", s=320, c="tab:red", edgecolors="k", label="best")
+    ax.scatter([g[0]], [g[1]], marker="D", s=80, facecolors="none", edgecolors="tab:red", label="as given")
+    ax.scatter([1e3 * result.sensor_xy_m[0]], [1e3 * result.sensor_xy_m[1]], marker="+", s=160, c="gold",
+               label="sensor")
+    fig.colorbar(art, ax=ax, label="coverage, screening grid (%)", shrink=0.7)
+    ax.set_xlabel("base x (mm, world)")
+    ax.set_ylabel("base y (mm, world)")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)
+
+
+def sweep_figure(roll, arm, path: Path) -> Path:
+    """``magtwin sweep``: the achieved field's direction error and magnitude per step, the roll sweep (joint 6)
+    beside the whole-arm sweep, with each sweep's arm time."""
+    fig, axes = _subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True)
+    for (sweep, _, _, arm_s), colour in ((roll, "tab:blue"), (arm, "tab:orange")):
+        ok = [s for s in sweep.steps if s.ok]
+        x = [np.degrees(s.angle_rad) for s in ok]
+        label = f"{sweep.method} ({arm_s:.1f} s of arm motion)"
+        axes[0].plot(x, [np.degrees(s.angle_error_rad) for s in ok], "o-", ms=3, color=colour, label=label)
+        axes[1].plot(x, [np.linalg.norm(s.B_achieved) * 1e3 for s in ok], "o-", ms=3, color=colour, label=label)
+        missed = [np.degrees(s.angle_rad) for s in sweep.steps if not s.ok]
+        axes[0].plot(missed, [0.0] * len(missed), "x", color=colour)
+    axes[0].set_ylabel("direction error (deg)")
+    axes[1].set_ylabel("|B| (mT)")
+    axes[1].set_xlabel("field angle in the plane (deg)")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title("field sweep in a plane at the sensor: wrist roll vs whole-arm motion")
+    return save_figure(fig, path)

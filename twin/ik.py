@@ -1,4 +1,5 @@
-"""Pose IK for the magnet: centre at a point, magnetisation axis along a direction, roll free.
+"""Pose IK for the magnet: centre at a point, tool x axis along a direction, roll free (an axial magnet) or
+set by where the moment must point (a transverse magnet: ``moment``, docs/ik.md section 7).
 
 Every solution branch comes from the complete closed-form IK (``twin.magnet_ik``, ``docs/ik.md``); the joint
 ranges (less the planning margin) and the MuJoCo collision check (self and scene, at the safety margin) decide
@@ -68,11 +69,42 @@ class PoseIK:
         # Upper bound on the magnet's reach: wrist reach + the rigid wrist-to-magnet distance.
         g = self.analytic.g
         self.reach_m = WRIST_REACH_M + float(np.hypot(g.axial + g.reach, g.offset)) + 1e-3
+        self._moment_tool = twin.setup.tool.polarization_direction  # magnet frame = tool axes
+        self._roll_sense = self._joint6_sense()
+
+    def _joint6_sense(self) -> float:
+        """+1 when joint 6 turns the magnet frame positively about its own x axis, -1 otherwise."""
+        q = np.zeros(6)
+        q1 = q.copy()
+        q1[5] = 0.1
+        R0, R1 = self.twin.kinematic_poses(np.stack([q, q1]))[3]
+        return float(np.sign((R0.T @ R1)[2, 1]))
+
+    def with_moment(self, Q, moments) -> np.ndarray:
+        """Q (M, 6) with joint 6 turned so the magnet's moment points along ``moments`` (M, 3) or (3,), world unit
+        vectors across the tool axis (a transverse magnet), wrapped into the planning range where a turn of
+        2 pi brings it there (else left outside, so the branch reads as a joint-limit miss)."""
+        Q = np.array(Q, float).reshape(-1, 6)
+        rots = self.twin.kinematic_poses(Q)[3]
+        v = np.einsum("nji,nj->ni", rots, np.broadcast_to(np.asarray(moments, float), (len(Q), 3)))
+        p = self._moment_tool
+        phi = np.arctan2(v[:, 2], v[:, 1]) - np.arctan2(p[2], p[1])
+        q6 = (Q[:, 5] + self._roll_sense * phi + np.pi) % (2 * np.pi) - np.pi
+        lo, hi = self._range[5]
+        for shift in (2 * np.pi, -2 * np.pi):
+            moved = q6 + shift
+            q6 = np.where((q6 < lo) | (q6 > hi), np.where((moved >= lo) & (moved <= hi), moved, q6), q6)
+        Q[:, 5] = q6
+        return Q
 
     @classmethod
     def for_setup(cls, setup) -> "PoseIK":
         """A pose IK over a new twin of ``setup`` (what a worker process builds once)."""
         return cls(Twin(setup))
+
+    def in_range(self, Q) -> np.ndarray:
+        """Inside the planning range (the joint ranges less the margin), per configuration."""
+        return self._in_range(Q)
 
     def _in_range(self, Q) -> np.ndarray:
         lo, hi = self._range.T
@@ -85,13 +117,13 @@ class PoseIK:
         q[5] = roll if self._range[5, 0] <= roll <= self._range[5, 1] else 0.0
         return q
 
-    def _classify(self, q, report: bool = True) -> BranchStatus:
-        """Free at one of a few rolls (the roll does not change the magnet's pose), or why not (with the
-        collision report of the first roll tried when ``report``)."""
+    def _classify(self, q, report: bool = True, fixed_roll: bool = False) -> BranchStatus:
+        """Free at one of a few rolls (the roll does not change an axial magnet's pose; a transverse magnet's
+        roll is ``fixed_roll``), or why not (with the collision report of the first roll tried when ``report``)."""
         if not self._in_range(q):
             return BranchStatus(q, False, "joint_limits")
         first = None
-        for roll in (q[5], *ROLLS):
+        for roll in (q[5],) if fixed_roll else (q[5], *ROLLS):
             trial = q.copy()
             trial[5] = roll
             if not self._in_range(trial):
@@ -119,19 +151,21 @@ class PoseIK:
             return Q, IKResult(False, HOME.copy(), "out_of_reach", np.inf, np.inf, detail="no joint solution reaches it")
         return Q, None
 
-    def solve(self, target_pos, target_axis, q_start=None) -> IKResult:
+    def solve(self, target_pos, target_axis, q_start=None, moment=None) -> IKResult:
         """Joint configuration putting the magnet centre at ``target_pos`` with its x axis along ``target_axis``
-        (world), inside the planning range and collision-free at the margin: the usable branch nearest
-        ``q_start`` (or home)."""
+        (world), and for a transverse magnet its moment along ``moment`` (world), inside the planning range and
+        collision-free at the margin: the usable branch nearest ``q_start`` (or home)."""
         Q, failure = self._all_branches(target_pos, target_axis)
         if failure:
             return failure
         ref = np.asarray(q_start if q_start is not None else HOME, float)
         Q = np.array([self._with_roll(q, q_start) for q in Q])
+        if moment is not None:
+            Q = self.with_moment(Q, moment)
         order = np.argsort(np.max(np.abs(_angle_diff(Q, ref)), axis=1))
         worst = None
         for k, i in enumerate(order, start=1):
-            status = self._classify(Q[i])
+            status = self._classify(Q[i], fixed_roll=moment is not None)
             if status.free:
                 return IKResult(True, status.q, None, 0.0, 0.0, seeds_tried=k, collision=status.collision)
             worst = worst if worst is not None and worst.reason != "joint_limits" else status
@@ -175,13 +209,17 @@ class PoseIK:
         return IKResult(False, status.q, status.reason, 0.0, 0.0, seeds_tried=n, collision=status.collision,
                         detail=detail)
 
-    def branches(self, centres, axes, q_start=None, reasons: bool = True) -> list[list[BranchStatus]]:
-        """Every branch of each target (centres, axes (N, 3), world) with whether it is usable; a colliding one
-        says which kind of collision when ``reasons`` (else just "collision", which is quicker)."""
+    def branches(self, centres, axes, q_start=None, reasons: bool = True, moments=None) -> list[list[BranchStatus]]:
+        """Every branch of each target (centres, axes (N, 3), world; for a transverse magnet its moments (N, 3))
+        with whether it is usable; a colliding one says which kind of collision when ``reasons`` (else just
+        "collision", which is quicker)."""
         b: Branches = self.analytic.solve(centres, axes)
         out: list[list[BranchStatus]] = [[] for _ in range(b.n_targets)]
-        for t, q in zip(b.target, b.q):
-            out[t].append(self._classify(self._with_roll(q, q_start), reasons))
+        Q = np.array([self._with_roll(q, q_start) for q in b.q]).reshape(-1, 6)
+        if moments is not None and len(Q):
+            Q = self.with_moment(Q, np.asarray(moments, float).reshape(-1, 3)[b.target])
+        for t, q in zip(b.target, Q):
+            out[t].append(self._classify(q, reasons, fixed_roll=moments is not None))
         return out
 
 

@@ -1,8 +1,15 @@
-"""The magnet tool: a holder fixed at the Ned2's ``tool_link`` and a stack of identical, axially magnetised
-NdFeB cylinders on it. SI units (m, kg, T).
+"""The magnet tool: a holder fixed at the Ned2's ``tool_link`` and a stack of identical NdFeB magnets on it.
+SI units (m, kg, T).
 
-Tool frame = ``tool_link``: x is the approach direction and the magnetisation axis. The stack's centre (the
-``magnet`` frame, same axes) sits ``magnet_offset_m`` along x from the flange.
+Tool frame = ``tool_link``: x is the approach direction. The stack's centre (the ``magnet`` frame, same axes)
+sits ``magnet_offset_m`` along x from the flange. A magnet is
+
+* a cylinder along tool x, magnetised **axially** (along tool x: the seed paper's tool, whose field ignores the
+  wrist roll) or **diametrically** (across it), or
+* a **cuboid** (a bar) with edges ``size_m`` along tool x, y, z, magnetised across tool x;
+
+a transverse magnet (diametric or cuboid) is magnetised along tool y, or tool z when ``magnetisation_axis`` is
+"z": its field at the sensor then turns with joint 6 (the paper's proposed fast field rotation).
 
 A magnet may have a fixing hole:
 * ``radial``: a through cross-hole along the tool y axis at the magnet's mid-length (the seed paper's magnet,
@@ -31,6 +38,8 @@ GRADES_T = {"N35": 1.19, "N38": 1.24, "N40": 1.27, "N42": 1.30, "N45": 1.34, "N4
 
 HoleKind = Literal["none", "radial", "axial"]
 Polarity = Literal["toward", "away"]
+Shape = Literal["cylinder", "cuboid"]
+Magnetisation = Literal["axial", "diametric"]
 
 
 def radial_hole_volume(hole_radius: float, magnet_radius: float) -> float:
@@ -63,7 +72,7 @@ def _require_positive(part: str, name: str, value: float) -> None:
 
 @dataclass(frozen=True)
 class MagnetSpec:
-    """One cylindrical magnet."""
+    """One magnet: a cylinder (diameter, length along tool x, a fixing hole) or a cuboid (``size_m``)."""
 
     diameter_m: float = 0.030
     length_m: float = 0.030
@@ -71,8 +80,13 @@ class MagnetSpec:
     hole: HoleKind = "radial"
     hole_diameter_m: float = 0.0045
     grade: str | None = "N52"
+    shape: Shape = "cylinder"
+    size_m: tuple[float, float, float] | None = None  # cuboid edges along tool x, y, z
+    magnetisation: Magnetisation = "axial"  # cylinders; a cuboid is always transverse
+    magnetisation_axis: Literal["y", "z"] = "y"  # of a transverse magnet, in the tool frame
 
     def __post_init__(self) -> None:
+        self._check_shape()
         for name in ("diameter_m", "length_m", "polarization_T"):
             _require_positive("magnet", name, getattr(self, name))
         if self.polarization_T > 1.6:
@@ -89,6 +103,42 @@ class MagnetSpec:
                 raise MagnetSpecError(f"{self.hole} hole of {d * 1e3:.2f} mm does not fit: it must be narrower "
                                       f"than the magnet {what} ({limit * 1e3:.2f} mm)")
 
+    def _check_shape(self) -> None:
+        if self.shape not in ("cylinder", "cuboid"):
+            raise MagnetSpecError(f"magnet shape must be cylinder or cuboid, got {self.shape!r}")
+        if self.magnetisation not in ("axial", "diametric") or self.magnetisation_axis not in ("y", "z"):
+            raise MagnetSpecError(f"magnetisation must be axial or diametric along tool y or z, got "
+                                  f"{self.magnetisation!r} along {self.magnetisation_axis!r}")
+        if self.shape == "cylinder":
+            if self.size_m is not None:
+                raise MagnetSpecError("a cylinder has a diameter and a length, not size_mm (that is a cuboid's)")
+            return
+        if self.size_m is None or len(self.size_m) != 3:
+            raise MagnetSpecError(f"a cuboid magnet needs size_mm = [a, b, c] (edges along tool x, y, z), got "
+                                  f"{self.size_m!r}")
+        for edge, value in zip("xyz", self.size_m):
+            _require_positive("cuboid", f"edge_{edge}_m", value)
+        if self.hole != "none":
+            raise MagnetSpecError(f"a cuboid magnet has no fixing hole (hole = \"none\"), got {self.hole!r}")
+        if self.magnetisation != "axial":
+            raise MagnetSpecError("a cuboid is magnetised across tool x by its magnetisation_axis; leave "
+                                  "magnetisation unset")
+
+    @property
+    def transverse(self) -> bool:
+        """Magnetised across tool x: the field at the sensor depends on the wrist roll."""
+        return self.shape == "cuboid" or self.magnetisation == "diametric"
+
+    @property
+    def extent_x_m(self) -> float:
+        """Length along tool x (the stacking pitch)."""
+        return self.size_m[0] if self.shape == "cuboid" else self.length_m
+
+    @property
+    def lateral_radius_m(self) -> float:
+        """Largest distance of the magnet's surface from the tool x axis."""
+        return math.hypot(self.size_m[1], self.size_m[2]) / 2 if self.shape == "cuboid" else self.radius_m
+
     @classmethod
     def from_grade(cls, grade: str, **kw) -> "MagnetSpec":
         key = grade.upper()
@@ -97,14 +147,14 @@ class MagnetSpec:
                                   f"(or give a polarization in tesla)")
         return cls(polarization_T=GRADES_T[key], grade=key, **kw)
 
-    shape = "cylinder"
-
     @property
     def radius_m(self) -> float:
         return self.diameter_m / 2
 
     @property
     def outer_volume_m3(self) -> float:
+        if self.shape == "cuboid":
+            return math.prod(self.size_m)
         return math.pi * self.radius_m**2 * self.length_m
 
     @property
@@ -173,12 +223,24 @@ class ToolSpec:
 
     @property
     def sign(self) -> int:
-        """+1 when the magnetisation (north) points along +tool x, towards the sensor in an axis-aligned pose."""
+        """+1 when the magnetisation (north) points along +tool x, towards the sensor in an axis-aligned pose
+        (for a transverse magnet: along + its magnetisation axis)."""
         return 1 if self.polarity == "toward" else -1
 
     @property
+    def transverse(self) -> bool:
+        return self.magnet.transverse
+
+    def require_axial(self, what: str) -> None:
+        """MagnetSpecError unless the magnetisation is along tool x (the pose targets of the paper's scans)."""
+        if self.transverse:
+            raise MagnetSpecError(f"{what} needs an axially magnetised tool (pose targets along its axis); this "
+                                  f"{self.magnet.shape} is magnetised across tool x: use magtwin design, magtwin "
+                                  f"sweep or the VectorMagnet, which turn the field with the wrist roll")
+
+    @property
     def stack_length_m(self) -> float:
-        return self.count * self.magnet.length_m
+        return self.count * self.magnet.extent_x_m
 
     @property
     def magnet_offset_m(self) -> float:
@@ -200,7 +262,10 @@ class ToolSpec:
     @property
     def polarization_direction(self) -> np.ndarray:
         """Unit vector of the magnetisation in the tool_link (= magnet) frame."""
-        return np.array([float(self.sign), 0.0, 0.0])
+        axis = {"x": 0, "y": 1, "z": 2}["x" if not self.transverse else self.magnet.magnetisation_axis]
+        out = np.zeros(3)
+        out[axis] = float(self.sign)
+        return out
 
     def moment_vector(self) -> np.ndarray:
         """Dipole moment in the magnet frame (A m^2)."""

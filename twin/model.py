@@ -42,6 +42,15 @@ def _cylinder_along_x(body: mujoco.MjsBody, name: str, radius: float, length: fl
     geom.mass = mass
 
 
+def _box_along_x(body: mujoco.MjsBody, name: str, size, x0: float, mass: float, classname) -> None:
+    geom = body.add_geom(classname)
+    geom.name = name
+    geom.type = mujoco.mjtGeom.mjGEOM_BOX
+    geom.size = [v / 2 for v in size]
+    geom.pos = [x0 + size[0] / 2, 0, 0]
+    geom.mass = mass
+
+
 def tool_spec(tool: ToolSpec) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(asset("mjcf", "magnet_tool.xml")))
     body = spec.body("magnet_tool")
@@ -53,7 +62,11 @@ def tool_spec(tool: ToolSpec) -> mujoco.MjSpec:
                       h.mass_kg - flange_mass, holder_cls)
     x0 = h.flange_thickness_m + h.shaft_length_m
     for i in range(tool.count):
-        _cylinder_along_x(body, f"magnet_{i}", m.radius_m, m.length_m, x0 + i * m.length_m, m.mass_kg, magnet_cls)
+        if m.shape == "cuboid":
+            _box_along_x(body, f"magnet_{i}", m.size_m, x0 + i * m.extent_x_m, m.mass_kg, magnet_cls)
+        else:
+            _cylinder_along_x(body, f"magnet_{i}", m.radius_m, m.length_m, x0 + i * m.length_m, m.mass_kg,
+                              magnet_cls)
     spec.site("magnet").pos = [tool.magnet_offset_m, 0, 0]
     return spec
 
@@ -251,3 +264,12 @@ def _field_sensor_addresses(model) -> dict:
     from twin.field_plugin import SENSOR_NAMES
 
     return {frame: int(model.sensor_adr[model.sensor(name).id]) for frame, name in SENSOR_NAMES.items()}
+
+
+def scene_xml(setup: Setup) -> str:
+    """The setup's scene as one MJCF file with the robot base and the sensor where the setup puts them, without
+    the tool: a scene for ``--scene`` (the base pose is then in the file; leave the setup's [base] at the origin)."""
+    spec = _load_scene(scene_path(setup.scene))
+    _place_sensor(spec, setup)
+    _place_base(spec, setup)
+    return spec.to_xml()

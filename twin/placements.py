@@ -47,29 +47,50 @@ def dipole_placements(B, directions, moment_Am2: float) -> tuple[np.ndarray, np.
 @dataclass
 class Placements:
     """Magnet placements making one field: centre positions (N,3), tool x axes (N,3), world, and the exact
-    model's residual |B_exact - B| (N,) in T."""
+    model's residual |B_exact - B| (N,) in T; for a transverse magnet also the moment directions (N,3), which
+    fix the roll."""
 
     positions: np.ndarray
     axes: np.ndarray
     residual_T: np.ndarray
+    moments: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.positions)
 
     def subset(self, mask) -> "Placements":
-        return Placements(self.positions[mask], self.axes[mask], self.residual_T[mask])
+        moments = None if self.moments is None else self.moments[mask]
+        return Placements(self.positions[mask], self.axes[mask], self.residual_T[mask], moments)
+
+
+TOOL_AXES = 4  # tool x axes tried around a transverse magnet's moment, 90 deg apart
+
+
+def frames_with_moment(axes, moments, moment_tool) -> np.ndarray:
+    """Rotations (N,3,3) with x along ``axes`` and the tool-frame moment direction ``moment_tool`` (tool y or z)
+    along ``moments`` (both (N,3) world unit vectors, perpendicular)."""
+    x = np.asarray(axes, float)
+    m = np.asarray(moments, float)
+    if abs(moment_tool[1]) > 0.5:  # m is tool +-y
+        y = np.sign(moment_tool[1]) * m
+        return np.stack([x, y, np.cross(x, y)], axis=-1)
+    z = np.sign(moment_tool[2]) * m
+    return np.stack([x, np.cross(z, x), z], axis=-1)
 
 
 def field_placements(field, sensor_pos, B_world, directions, rounds: int = EXACT_ROUNDS) -> Placements:
     """Placements around sensor_pos for each direction (N,3): the dipole closed form, then ``rounds`` of the
     exact-model correction. B_world is the total field wanted (the background is taken off here); the tool
-    axis follows the moment or opposes it as the magnet's polarity says."""
+    axis follows the moment or opposes it as the magnet's polarity says; a transverse magnet's tool axis
+    is across the moment, TOOL_AXES of them per direction (4N placements)."""
     p = np.asarray(sensor_pos, float)
     u = np.asarray(directions, float)
     target = np.asarray(B_world, float) - field.background_T
-    moment_in_tool = field.sources.moment_vector  # along tool x, either way round
+    moment_in_tool = field.sources.moment_vector
     moment = float(np.linalg.norm(moment_in_tool))
-    sign = np.sign(moment_in_tool[0])
+    if field.transverse:
+        return _transverse_placements(field, p, u, target, moment_in_tool / moment, moment, rounds)
+    sign = np.sign(moment_in_tool[0])  # along tool x, either way round
     aim = np.broadcast_to(target, u.shape).copy()
     for _ in range(rounds + 1):
         d, m_hat = dipole_placements(aim, u, moment)
@@ -79,6 +100,25 @@ def field_placements(field, sensor_pos, B_world, directions, rounds: int = EXACT
         error = target - B
         aim += error
     return Placements(positions, axes, np.linalg.norm(error, axis=1))
+
+
+def _transverse_placements(field, p, u, target, moment_tool, moment: float, rounds: int) -> Placements:
+    """The placements of a transverse magnet: the same closed form for the centre and the moment, and each
+    direction's TOOL_AXES tool x axes spread around the moment (the exact field of a bar depends on them)."""
+    from twin.rotations import perpendicular_basis
+
+    u = np.repeat(u, TOOL_AXES, axis=0)
+    psi = np.tile(np.arange(TOOL_AXES) * 2 * np.pi / TOOL_AXES, len(u) // TOOL_AXES)[:, None]
+    aim = np.broadcast_to(target, u.shape).copy()
+    for _ in range(rounds + 1):
+        d, m_hat = dipole_placements(aim, u, moment)
+        positions = p + d[:, None] * u
+        e1, e2 = perpendicular_basis(m_hat)
+        axes = np.cos(psi) * e1 + np.sin(psi) * e2
+        B = field.world(p, positions, frames_with_moment(axes, m_hat, moment_tool)) - field.background_T
+        error = target - B
+        aim += error
+    return Placements(positions, axes, np.linalg.norm(error, axis=1), m_hat)
 
 
 class ToolClearance:

@@ -324,8 +324,21 @@ def setup_fingerprint(twin, calibration: str | None = None) -> dict:
     }
 
 
-# what a plan file written before a field was recorded implicitly had (the robot base at the world origin)
-FINGERPRINT_DEFAULTS = {"base": {"xy_m": [0.0, 0.0], "yaw_rad": 0.0}}
+# what a plan file written before a field was recorded implicitly had: the robot base at the world origin, a
+# cylinder magnetised along its axis
+FINGERPRINT_DEFAULTS = {"base": {"xy_m": [0.0, 0.0], "yaw_rad": 0.0},
+                        "tool": {"magnet": {"shape": "cylinder", "size_m": None, "magnetisation": "axial",
+                                            "magnetisation_axis": "y"}}}
+
+
+def _with_defaults(stored, defaults):
+    """``stored`` with every key of ``defaults`` it lacks (at any depth) filled in."""
+    if not isinstance(stored, dict) or not isinstance(defaults, dict):
+        return defaults if stored is None else stored
+    out = dict(stored)
+    for key, value in defaults.items():
+        out[key] = _with_defaults(stored.get(key), value)
+    return out
 
 
 def _first_difference(a, b, path=""):
@@ -353,7 +366,7 @@ def check_setup(plan: Plan, fingerprint: dict) -> None:
     """PlanError naming the first field where the plan's setup differs from ``fingerprint``."""
     made_for = plan.setup if isinstance(plan, Plan) else plan.get("setup", {})
     for key, value in fingerprint.items():
-        diff = _first_difference(made_for.get(key, FINGERPRINT_DEFAULTS.get(key)), value, key)
+        diff = _first_difference(_with_defaults(made_for.get(key), FINGERPRINT_DEFAULTS.get(key)), value, key)
         if diff:
             where, theirs, ours = diff
             what = {"scene_sha256": "scene geometry", "tool": "magnet tool", "base": "robot base pose"}.get(

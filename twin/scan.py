@@ -150,7 +150,7 @@ def distance_limits(twin: Twin) -> DistanceRange:
     """On-axis distances the magnet centre can take from the sensor: its face clear of the sensor by
     SENSOR_CLEARANCE_M, and within 0.5 m (beyond that the arm cannot wrap around the sensor)."""
     tool = twin.setup.tool
-    r_min = max(tool.stack_length_m / 2, tool.magnet.radius_m) + SENSOR_CLEARANCE_M
+    r_min = max(tool.stack_length_m / 2, tool.magnet.lateral_radius_m) + SENSOR_CLEARANCE_M
     return DistanceRange(r_min, 0.5)
 
 
@@ -190,6 +190,7 @@ def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | No
     for them; None: all cores), then one pass chooses each from the previous pose: the same for any count."""
     if (field_T is None) == (distance_m is None):
         raise ConfigError("give exactly one of a field magnitude or a distance")
+    twin.setup.tool.require_axial("the octant scan")
     limits = distance_limits(twin)
     if field_T is not None:
         r = distance_for_field(twin.field, field_T, limits)

@@ -12,6 +12,12 @@ alpha_y, alpha_z in [0, 90] deg therefore makes fields in the +x, +y, -z octant 
 
 A **field target** is a vector B at the sensor: its direction gives n (B^ = +-n), its magnitude the distance
 r, solved on the magnet axis with the exact field model (not 1/r^3: that is ~1 % off at 10 cm).
+
+A **transverse** magnet (magnetised across tool x) makes its axis-aligned field with the sensor on the tool
+axis, in the magnet's equatorial plane: there the field is antiparallel to the moment (exactly, by the
+magnet's mirror symmetry), so the pose target has n perpendicular to B, the moment along -B^ (``moment``, which
+fixes the roll) and r from |B| on the tool axis. Of the circle of such n, the one nearest ``approach`` (the
+direction from the robot's shoulder to the sensor) is taken: the arm reaches out towards the sensor.
 """
 from __future__ import annotations
 
@@ -45,6 +51,7 @@ class PoseTarget:
     alpha_y: float
     alpha_z: float
     distance_m: float  # r, magnet centre to p
+    moment: tuple[float, float, float] | None = None  # world unit vector a transverse magnet's moment takes
 
     def __post_init__(self) -> None:
         lo, hi = ALPHA_RANGES["alpha_y"]
@@ -70,7 +77,9 @@ def on_axis_field(field: ToolField, r) -> np.ndarray:
     r = np.atleast_1d(np.asarray(r, float))
     pts = np.column_stack([r, np.zeros_like(r), np.zeros_like(r)])
     bare = ToolField(field.sources, np.zeros(3))
-    return np.abs(bare.world(pts, np.zeros((len(r), 3)), np.broadcast_to(np.eye(3), (len(r), 3, 3)))[:, 0])
+    B = bare.world(pts, np.zeros((len(r), 3)), np.broadcast_to(np.eye(3), (len(r), 3, 3)))
+    # along x for an axial magnet, across it (along -m) for a transverse one: by symmetry the other parts are 0
+    return np.linalg.norm(B, axis=1) if field.transverse else np.abs(B[:, 0])
 
 
 @dataclass(frozen=True)
@@ -112,14 +121,30 @@ def distance_for_field(field: ToolField, magnitude_T: float, limits: DistanceRan
 
 
 def pose_for_field(B_sensor_T, sensor_point, sensor_rot, field: ToolField, limits: DistanceRange,
-                   sign: int = 1) -> PoseTarget:
+                   sign: int = 1, approach=(1.0, 0.0, 0.0)) -> PoseTarget:
     """The axis-aligned pose target that makes the field vector ``B_sensor_T`` (sensor frame, T) at the
-    sensor: n = sign * B^ (world), r from |B| on the magnet axis (exact model)."""
+    sensor: n = sign * B^ (world), r from |B| on the magnet axis (exact model); for a transverse magnet n is
+    across B^ (nearest ``approach``) and the moment along -B^."""
     B = np.asarray(B_sensor_T, float)
     if B.shape != (3,) or not np.all(np.isfinite(B)) or np.linalg.norm(B) == 0:
         raise ConfigError(f"target field must be 3 finite components, not all zero; got {B * 1e3} mT")
-    B_world = np.asarray(sensor_rot, float) @ B
-    n = sign * B_world / np.linalg.norm(B_world)
+    b = np.asarray(sensor_rot, float) @ B / np.linalg.norm(B)
+    moment = None
+    if field.transverse:
+        n, moment = across(b, approach), tuple(-b)
+    else:
+        n = sign * b
     ay, az = angles(n)
     return PoseTarget(np.asarray(sensor_point, float), float(ay), float(az),
-                      distance_for_field(field, float(np.linalg.norm(B)), limits))
+                      distance_for_field(field, float(np.linalg.norm(B)), limits), moment)
+
+
+def across(b, approach) -> np.ndarray:
+    """The unit vector perpendicular to b nearest ``approach`` (any perpendicular one if they are parallel)."""
+    from twin.rotations import perpendicular_basis
+
+    a = np.asarray(approach, float)
+    n = a - (a @ b) * b
+    if np.linalg.norm(n) < 1e-6:
+        n = perpendicular_basis(b[None])[0][0]
+    return n / np.linalg.norm(n)

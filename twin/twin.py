@@ -63,6 +63,8 @@ class Twin:
         self.sensor_rot = self.data.site_xmat[sid].reshape(3, 3).copy()
         # The joint-2 anchor (the shoulder) does not move with q either: reach is measured from it.
         self.shoulder_pos = self.data.xanchor[self.model.joint("joint_2").id].copy()
+        # world <- base_link (the setup's base pose, or the scene file's): sampling patterns turn with the robot
+        self.base_rot = self.data.xmat[self.model.body("base_link").id].reshape(3, 3).copy()
         self._check_sensor_is_free()
 
     def _check_sensor_is_free(self) -> None:
@@ -116,7 +118,11 @@ class Twin:
 
     def magnet_poses(self, Q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Tool and magnet poses for configurations Q (N,6): tool_pos, tool_rot, magnet_pos, magnet_rot."""
-        Q = np.atleast_2d(self.validate_joints(Q))
+        return self.kinematic_poses(np.atleast_2d(self.validate_joints(Q)))
+
+    def kinematic_poses(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``magnet_poses`` for finite configurations (N, 6) inside or outside the joint ranges (IK branches
+        before their range check)."""
         n = len(Q)
         out = np.empty((n, 24))
         a = self.assembly

@@ -18,14 +18,14 @@ EXIT_INTERNAL = 1
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from magtwin.cli import bridge_cmds, calibration_cmds, rehearse_cmd, twin_cmds
+    from magtwin.cli import bridge_cmds, calibration_cmds, place_cmd, rehearse_cmd, sweep_cmd, twin_cmds
     from twin._version import __version__
 
     parser = Parser(prog="magtwin", description="Digital twin and hardware bridge for robotic vector-field "
                                                 "alignment of spin-based quantum sensors.")
     parser.add_argument("--version", action="version", version=f"magtwin {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for module in (twin_cmds, calibration_cmds, bridge_cmds, rehearse_cmd):
+    for module in (twin_cmds, place_cmd, sweep_cmd, calibration_cmds, bridge_cmds, rehearse_cmd):
         module.add_commands(sub)
     return parser
 

@@ -25,7 +25,9 @@ def add_commands(sub) -> None:
 
 def _track_command(sub) -> None:
     p = sub.add_parser("track", help="follow a tumbling NV with the field (simulated bench), against hold and re-fit")
-    p.add_argument("--scene", default="confocal", help="scene (default confocal)")
+    p.add_argument("--scene", help="scene (default confocal, or the setup file's)")
+    p.add_argument("--setup", metavar="SETUP.toml", help="a setup file (base pose, magnet), e.g. magtwin place's "
+                                                         "best_setup.toml")
     p.add_argument("--diffusion-deg2-per-s", type=number(0, 100), required=True,
                    help="rotational diffusion of the NV axis (<theta^2> = 4 D t)")
     p.add_argument("--duration-s", type=number(1, 86_400), required=True, help="simulated time")
@@ -56,9 +58,14 @@ def cmd_track(args) -> int:
 
     from magtwin.track_bench import TrackBench, track_job
 
-    bench = TrackBench(args.scene, math.radians(math.radians(args.diffusion_deg2_per_s)), args.duration_s,
+    scene = args.scene or "confocal"
+    if args.setup:
+        from twin.setup_file import SetupOptions, build_setup
+
+        scene = str(build_setup(SetupOptions(setup_file=args.setup, scene=args.scene))[0].scene)
+    bench = TrackBench(scene, math.radians(math.radians(args.diffusion_deg2_per_s)), args.duration_s,
                        args.odmr_s, args.odmr_noise_MHz * 1e6, tuple(f * 1e-3 for f in args.field_mT), args.seed,
-                       tuple(args.axis_deg), args.robot, args.client)
+                       tuple(args.axis_deg), args.robot, args.client, args.setup or "")
     return emit(args, track_job(bench, args.out, args.rerun, args.resume))
 
 

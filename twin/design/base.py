@@ -30,8 +30,21 @@ def similarity(B2, B1, d_T: float = SIMILARITY_D_T) -> float:
     return float(np.exp(-np.sum((np.asarray(B2) - np.asarray(B1)) ** 2) / (2 * d_T**2)))
 
 
+class FieldMatch:
+    """How far an achieved field (``B_achieved``) is from its target (``B_target``), both T in one frame, for
+    whatever has them and says whether it was reached (``ok``)."""
+
+    @property
+    def angle_error_rad(self) -> float:
+        return float(angle_between(self.B_achieved, self.B_target)) if self.ok else math.nan
+
+    @property
+    def amplitude_error_T(self) -> float:
+        return float(abs(np.linalg.norm(self.B_achieved) - np.linalg.norm(self.B_target))) if self.ok else math.nan
+
+
 @dataclass
-class Design:
+class Design(FieldMatch):
     method: str
     ok: bool
     q: np.ndarray | None
@@ -44,14 +57,6 @@ class Design:
     @property
     def similarity(self) -> float:
         return similarity(self.B_achieved, self.B_target) if self.ok else 0.0
-
-    @property
-    def angle_error_rad(self) -> float:
-        return float(angle_between(self.B_achieved, self.B_target)) if self.ok else math.nan
-
-    @property
-    def amplitude_error_T(self) -> float:
-        return float(abs(np.linalg.norm(self.B_achieved) - np.linalg.norm(self.B_target))) if self.ok else math.nan
 
     @property
     def within_tolerance(self) -> bool:

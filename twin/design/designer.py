@@ -52,8 +52,9 @@ class FieldDesigner:
 
     def axis_target(self, B_sensor):
         """The axis-aligned pose target for B (sensor frame): what every method starts from."""
+        approach = self.twin.sensor_pos - self.twin.shoulder_pos
         return pose_for_field(B_sensor, self.twin.sensor_pos, self.twin.sensor_rot, self.twin.field, self.limits,
-                              self.sign)
+                              self.sign, approach / np.linalg.norm(approach))
 
     # --- designs from magnet poses ------------------------------------------------------------------------
     def designs_at(self, method: str, B_target, Q) -> list[Design]:
@@ -69,11 +70,12 @@ class FieldDesigner:
             out.append(d if d.within_tolerance else self._polished(method, B_target, q))
         return [d for d in out if d is not None]
 
-    def batch_designs(self, method, B_target, positions, axes, limit: int | None = None):
-        """Free branches of the magnet poses (positions, axes (M, 3)) as Designs (the first ``limit``), the number
-        of branches inside the planning range, and the colliding in-range ones as (pose index, q)."""
+    def batch_designs(self, method, B_target, positions, axes, limit: int | None = None, moments=None):
+        """Free branches of the magnet poses (positions, axes (M, 3); a transverse magnet's moments (M, 3)) as
+        Designs (the first ``limit``), the number of branches inside the planning range, and the colliding
+        in-range ones as (pose index, q)."""
         free, colliding, in_range = [], [], 0
-        for k, row in enumerate(self.ik.branches(positions, axes, reasons=False)):
+        for k, row in enumerate(self.ik.branches(positions, axes, reasons=False, moments=moments)):
             for s in row:
                 if s.reason == "joint_limits":
                     continue
@@ -81,9 +83,10 @@ class FieldDesigner:
                 (free if s.free else colliding).append(s.q if s.free else (k, s.q))
         return self.designs_at(method, B_target, free[:limit]), in_range, colliding
 
-    def free_designs(self, method, B_target, positions, axes, best_only: bool = False):
+    def free_designs(self, method, B_target, positions, axes, best_only: bool = False, moments=None):
         """(free Designs, the reason when there is none) for magnet poses, every branch tried."""
-        designs, in_range, colliding = self.batch_designs(method, B_target, positions, axes, 1 if best_only else None)
+        designs, in_range, colliding = self.batch_designs(method, B_target, positions, axes, 1 if best_only else None,
+                                                          moments)
         if designs:
             return designs, None
         if not in_range:

@@ -28,15 +28,16 @@ REFINE_POINTS = 24  # directions on the cap around each
 NEAR_MISS_LIMIT = 64  # colliding branches (nearest the axis pose first) whose clearance ranks the misses
 
 
-def cap_directions(centre, radius_rad: float, n: int) -> np.ndarray:
-    """n quasi-uniform unit vectors within radius_rad of centre (a Fibonacci cap, rotated onto centre)."""
+def cap_directions(centre, radius_rad: float, n: int, frame=np.eye(3)) -> np.ndarray:
+    """n quasi-uniform unit vectors within radius_rad of centre (a Fibonacci cap, rotated onto centre; its own
+    roll fixed by ``frame``'s axes, so the pattern turns with that frame)."""
     i = np.arange(n) + 0.5
     z = 1 - (1 - np.cos(radius_rad)) * i / n
     phi = np.pi * (1 + 5**0.5) * i
     rho = np.sqrt(1 - z * z)
     local = np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
     c = np.asarray(centre, float) / np.linalg.norm(centre)
-    helper = np.array([1.0, 0, 0]) if abs(c[0]) < 0.9 else np.array([0, 1.0, 0])
+    helper = frame[:, 0] if abs(c @ frame[:, 0]) < 0.9 else frame[:, 1]
     x = np.cross(helper, c)
     x /= np.linalg.norm(x)
     return local @ np.stack([x, np.cross(c, x), c])
@@ -47,50 +48,55 @@ class FieldIKMethod(DesignMethod):
 
     def __init__(self, designer):
         super().__init__(designer)
-        d = fibonacci_sphere(SURVEY_DIRECTIONS)
+        # In the robot's base frame (world z is its z): a moved base sees the same placements relative to it.
+        d = fibonacci_sphere(SURVEY_DIRECTIONS) @ designer.twin.base_rot.T
         self.directions = d[d[:, 2] >= LOWEST_Z]
         self.spacing_rad = float(np.sqrt(4 * np.pi / SURVEY_DIRECTIONS))
 
     def placements(self, Bw, directions):
         """Exact placements for the directions that are within reach and leave the magnet face clear of the
-        sensor: (positions, axes, directions)."""
+        sensor: (Placements, their directions)."""
         d = self.designer
         p = field_placements(d.twin.field, d.twin.sensor_pos, Bw, directions)
+        if len(p) != len(directions):  # a transverse magnet: several tool axes per direction
+            directions = np.repeat(directions, len(p) // len(directions), axis=0)
         ok = (p.residual_T < RESIDUAL_TOL_T) \
             & (np.linalg.norm(p.positions - d.twin.shoulder_pos, axis=1) <= d.ik.reach_m) \
             & (np.linalg.norm(p.positions - d.twin.sensor_pos, axis=1) >= d.limits.min_m)
-        return p.positions[ok], p.axes[ok], directions[ok]
+        return p.subset(ok), directions[ok]
 
     def candidates(self, B_sensor_T) -> Candidates:
         d = self.designer
         Bw = d.to_world(B_sensor_T)
-        positions, axes, dirs = self.placements(Bw, self.directions)
+        places, dirs = self.placements(Bw, self.directions)
         reference = d.axis_target(B_sensor_T).magnet_position
-        order = np.argsort(np.linalg.norm(positions - reference, axis=1), kind="stable")
-        positions, axes, dirs = positions[order], axes[order], dirs[order]
-        found, misses, stats = self._search(B_sensor_T, positions, axes, dirs)
+        order = np.argsort(np.linalg.norm(places.positions - reference, axis=1), kind="stable")
+        found, misses, stats = self._search(B_sensor_T, places.subset(order), dirs[order])
         radius = self.spacing_rad
         for _ in range(REFINE_ROUNDS):
             if found or not misses:
                 break
-            local = np.vstack([cap_directions(u, radius, REFINE_POINTS) for _, u in misses[:REFINE_MISSES]])
-            positions, axes, dirs = self.placements(Bw, local)
-            found, misses, more = self._search(B_sensor_T, positions, axes, dirs)
+            local = np.vstack([cap_directions(u, radius, REFINE_POINTS, d.twin.base_rot)
+                               for _, u in misses[:REFINE_MISSES]])
+            places, dirs = self.placements(Bw, local)
+            found, misses, more = self._search(B_sensor_T, places, dirs)
             stats = [a + b for a, b in zip(stats, more)]
             radius /= 2.5
         if found:
             return Candidates(self.name, B_sensor_T, found)
         return Candidates(self.name, B_sensor_T, [], self._why(stats, misses))
 
-    def _search(self, B, positions, axes, dirs):
+    def _search(self, B, places, dirs):
         """Candidates among placements in order, batch by batch, until KEEP are found; and the nearest misses
         (clearance, direction), best first. Stats: placements, branches in range, branches checked."""
         d = self.designer
         found, colliding = [], []
         n_in_range, start, size = 0, 0, FIRST_BATCH
-        while start < len(positions) and len(found) < KEEP:
+        while start < len(places) and len(found) < KEEP:
             sl = slice(start, start + size)
-            designs, in_range, hit = d.batch_designs(self.name, B, positions[sl], axes[sl], KEEP - len(found))
+            moments = None if places.moments is None else places.moments[sl]
+            designs, in_range, hit = d.batch_designs(self.name, B, places.positions[sl], places.axes[sl],
+                                                     KEEP - len(found), moments)
             found += designs
             n_in_range += in_range
             colliding += [(q, dirs[sl][k]) for k, q in hit]
@@ -98,7 +104,7 @@ class FieldIKMethod(DesignMethod):
         misses = []
         if not found:
             misses = sorted(((d.clearance(q), u) for q, u in colliding[:NEAR_MISS_LIMIT]), key=lambda m: -m[0])
-        return found[:KEEP], misses, [len(positions), n_in_range]
+        return found[:KEEP], misses, [len(places), n_in_range]
 
     def _why(self, stats, misses) -> str:
         n_placements, n_in_range = stats

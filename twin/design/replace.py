@@ -36,6 +36,8 @@ class ReplaceMethod(DesignMethod):
 
     def candidates(self, B_sensor_T) -> Candidates:
         d = self.designer
+        if d.twin.field.transverse:  # the paper's steps turn the magnet about its axis-symmetric moment
+            return Candidates(self.name, B_sensor_T, [], "the paper's algorithm needs an axially magnetised tool")
         Bw = d.to_world(B_sensor_T)
         target = d.axis_target(B_sensor_T)
         start, size, phi = self.displacements(target)
