@@ -13,10 +13,12 @@ from twin.errors import ConfigError
 
 
 def wait_for_stop(message: str) -> None:
-    """Print ``message`` and block until Ctrl-C or SIGTERM."""
+    """Print ``message`` and block until Ctrl-C or SIGTERM (SIGINT is handled here, so an emulator started
+    from a script in the background, where SIGINT arrives ignored, still stops on it)."""
     print(message, flush=True)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
     try:
         while not stop.wait(0.2):
             pass
