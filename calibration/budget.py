@@ -60,6 +60,8 @@ def paper_arc(twin, field_T: float) -> np.ndarray:
     """The joints of the seed paper's Fig. 2A arc: alpha_y 0 -> 90 deg at alpha_z = 0, at the scan's distance."""
     from twin.ik import PoseIK
 
+    twin.setup.tool.require_axial("the error budget of the paper's octant scan")
+
     ik, r = PoseIK(twin), distance_for_field(twin.field, field_T, distance_limits(twin))
     Q, q_prev = [], None
     for ay in ARC_ALPHA_Y_DEG:

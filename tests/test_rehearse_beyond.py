@@ -62,3 +62,14 @@ def test_a_missing_file_of_an_experiment_is_refused_by_key(tmp_path):
     exp.write_text('[experiment]\nkind = "session"\n\n[session]\nfile = "nowhere.toml"\n')
     with pytest.raises(ConfigError, match="session.file: nowhere.toml does not exist"):
         load_experiment(exp)
+
+
+def test_the_paper_rehearsal_runs_with_a_transverse_bar(tmp_path):
+    """The paper's whole experiment with the bar: the calibration arc from across the field, the octant by field
+    design, the NV and the final field, every pose with its roll set by the moment."""
+    exp = tmp_path / "bar.toml"
+    exp.write_text(f'[experiment]\nscene = "free"\n\n[tool]\nfile = "{asset("tools", "transverse_bar.toml")}"\n')
+    s = _rehearse(exp, tmp_path / "r")
+    assert abs(s["calibration"]["rotation_offset_deg"][1] - 15.0) < 0.5
+    assert s["scan"]["coverage"]["auto"] == 1.0 and s["scan"]["angle_error_deg_mean"] < 1.5
+    assert s["final"]["ok"] and s["final"]["angle_to_nv_axis_deg"] < 2.0

@@ -139,6 +139,18 @@ def pose_for_field(B_sensor_T, sensor_point, sensor_rot, field: ToolField, limit
                       distance_for_field(field, float(np.linalg.norm(B)), limits), moment)
 
 
+def field_pose_target(field: ToolField, sensor_point, alpha_y: float, alpha_z: float, distance_m: float,
+                      approach=(1.0, 0.0, 0.0)) -> PoseTarget:
+    """The pose target at distance r whose field at the sensor points along n(alpha_y, alpha_z) (times the
+    polarity's sign for an axial magnet, as the paper's targets): the magnet axis along n, or a transverse
+    magnet across n (nearest ``approach``) with its moment along -n."""
+    if not field.transverse:
+        return PoseTarget(np.asarray(sensor_point, float), alpha_y, alpha_z, distance_m)
+    b = direction(alpha_y, alpha_z)
+    ay, az = angles(across(b, approach))
+    return PoseTarget(np.asarray(sensor_point, float), float(ay), float(az), distance_m, tuple(-b))
+
+
 def across(b, approach) -> np.ndarray:
     """The unit vector perpendicular to b nearest ``approach`` (any perpendicular one if they are parallel)."""
     from twin.rotations import perpendicular_basis
