@@ -573,6 +573,26 @@ def place_scaling(n: int = 16) -> dict:
     return out
 
 
+def sweep() -> dict:
+    """``magtwin sweep`` on the free bench at 5 mT: 270 deg in 10-degree steps with joint 6 alone (the transverse
+    bar of assets/tools/transverse_bar.toml) beside the same sweep by whole-arm motion with the default cylinder,
+    and a full turn; arm seconds are the plans' motion time, seconds the computation."""
+    from magtwin.jobs.sweep_job import sweep as sweep_job
+    from twin.assets import asset
+    from twin.config import load_tool
+    from twin.setup import Setup
+
+    setup = Setup(tool=load_tool(asset("tools", "transverse_bar.toml")))
+    keys = ("n_steps", "n_reached", "n_segments", "n_designed_steps", "max_angle_error_deg", "max_amplitude_error_mT",
+            "seconds", "arm_seconds")
+    out = {}
+    for name, span in (("270deg", (-220.0, 50.0)), ("full_turn", (-180.0, 170.0))):
+        s = sweep_job(setup, field_T=5e-3, plane="xy", range_deg=span, step_deg=10.0).summary
+        out[name] = {k: s[k] for k in keys} | {"cylinder": {k: s["cylinder"][k] for k in keys[:2] + keys[4:]},
+                                             "arm_speedup": s.get("arm_speedup")}
+    return out
+
+
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "import_time": import_time,
     "field_throughput": field_throughput,
@@ -586,6 +606,7 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "coverage": coverage,
     "track": track,
     "place_scaling": place_scaling,
+    "sweep": sweep,
 }
 
 
