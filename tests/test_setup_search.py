@@ -182,3 +182,32 @@ def test_place_refuses_bad_input_in_one_line(monkeypatch):
     monkeypatch.setattr(twin.task_pool, "DASK_CONNECT_TIMEOUT_S", 1)
     with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
         place(Setup(scene="free"), dask="tcp://127.0.0.1:9", **SMALL)
+
+
+def test_pool_workers_exit_when_their_parent_is_killed(tmp_path):
+    """A kill of magtwin (not Ctrl-C) reaches only the parent: its workers must not run on for nobody."""
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text("import os, sys, time\nfrom twin.task_pool import map_tasks\n"
+                      "def work(t):\n    print(os.getpid(), flush=True)\n    time.sleep(60)\n"
+                      "if __name__ == '__main__':\n    map_tasks(work, [1, 2], workers=2)\n")
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=tmp_path,
+                              env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    workers = [int(parent.stdout.readline()) for _ in range(2)]
+    parent.kill()
+    parent.wait(timeout=10)
+    deadline = time.monotonic() + 10
+    alive = workers
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [pid for pid in alive if _alive(pid)]
+    assert not alive
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True

@@ -542,7 +542,7 @@ def _cpu_ceiling() -> float:
     return 2 * alone / both
 
 
-def place_scaling(n: int = 16) -> dict:
+def place_scaling(n: int = 32) -> dict:
     """Setups evaluated per second by ``magtwin place``'s task pool on 1 and 2 local worker processes (the same n
     confocal setups, screened on a 15-degree octant at 5 mT; the results must be identical), and on a local Dask
     cluster of 2 worker processes."""

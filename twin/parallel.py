@@ -36,9 +36,26 @@ def in_worker() -> bool:
         return False
 
 
+def exit_with_parent(poll_s: float = 1.0) -> None:
+    """In a worker process: exit as soon as the parent is gone (killed, not just interrupted: Ctrl-C reaches the
+    whole process group, a kill reaches only the parent), instead of running on for nobody."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="magtwin-parent-watch").start()
+
+
 def _init(make_state, setup) -> None:
     global _STATE
     os.environ["MAGTWIN_IN_WORKER"] = "1"
+    exit_with_parent()
     _STATE = make_state(setup)
 
 

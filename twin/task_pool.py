@@ -17,7 +17,7 @@ import re
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from twin.errors import ConfigError, MagtwinError
-from twin.parallel import default_workers, in_worker
+from twin.parallel import default_workers, exit_with_parent, in_worker
 
 DASK_RETRIES = 2
 DASK_CONNECT_TIMEOUT_S = 10
@@ -26,6 +26,7 @@ _ADDRESS = re.compile(r"^(tcp|tls|inproc|ws|wss)://[\w.\-\[\]:]+(:\d{1,5})?$")
 
 def _mark_worker() -> None:
     os.environ["MAGTWIN_IN_WORKER"] = "1"
+    exit_with_parent()
 
 
 def map_tasks(fn, tasks, workers: int | None = None, dask: str | None = None, progress=None) -> list:
