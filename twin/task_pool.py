@@ -14,7 +14,9 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import re
+import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 
 from twin.errors import ConfigError, MagtwinError
 from twin.parallel import default_workers, exit_with_parent, in_worker
@@ -44,13 +46,19 @@ def map_tasks(fn, tasks, workers: int | None = None, dask: str | None = None, pr
                 progress(k + 1, len(tasks))
         return out
     results = [None] * len(tasks)
-    with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=mp.get_context("spawn"),
-                             initializer=_mark_worker) as pool:
-        futures = {pool.submit(fn, task): k for k, task in enumerate(tasks)}
-        for done, future in enumerate(as_completed(futures), 1):
-            results[futures[future]] = future.result()
-            if progress:
-                progress(done, len(tasks))
+    try:
+        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=mp.get_context("spawn"),
+                                 initializer=_mark_worker) as pool:
+            futures = {pool.submit(fn, task): k for k, task in enumerate(tasks)}
+            for done, future in enumerate(as_completed(futures), 1):
+                results[futures[future]] = future.result()
+                if progress:
+                    progress(done, len(tasks))
+    except BrokenProcessPool:
+        # as twin.parallel.map_ordered: a worker that could not start (a script without the __main__ guard that
+        # spawned processes need) or died; the same results, in this process
+        warnings.warn("worker processes failed; computing in this process", RuntimeWarning, stacklevel=2)
+        return map_tasks(fn, tasks, 1, None, progress)
     return results
 
 

@@ -22,14 +22,18 @@ RANKING_HEADER = ["stage", "base_x_mm", "base_y_mm", "base_yaw_deg", "magnet", "
                   "refused"]
 
 
+def screen_step_deg(step_deg: float) -> float:
+    """The screening grid's step: twice the requested one, at most 45 deg (or the requested one, if coarser)."""
+    return min(2 * step_deg, max(step_deg, MAX_SCREEN_STEP_DEG))
+
+
 def _grids(sphere: str, step_deg: float):
-    """(screen grid, final grid) as (alpha_y, alpha_z) tuples in rad: the screen twice as coarse (at most 45 deg)."""
-    screen_step = min(2 * step_deg, max(step_deg, MAX_SCREEN_STEP_DEG))
+    """(screen grid, final grid) as (alpha_y, alpha_z) tuples in rad."""
     out = []
-    for step in (screen_step, step_deg):
+    for step in (screen_step_deg(step_deg), step_deg):
         ay, az = _grid(*sphere_ranges(sphere, step), step)
         out.append((tuple(float(a) for a in ay), tuple(float(a) for a in az)))
-    return out[0], out[1], screen_step
+    return out[0], out[1]
 
 
 def _given_name(setup, magnets) -> str:
@@ -46,7 +50,7 @@ def place_spec(setup, magnets, *, fields_T=(5e-3,), sphere="octant", step_deg=15
 
     if not 1 <= len(fields_T) <= MAX_FIELDS:
         raise ConfigError(f"--field-mT takes 1 to {MAX_FIELDS} magnitudes, got {len(fields_T)}")
-    screen, final, _ = _grids(sphere, step_deg)
+    screen, final = _grids(sphere, step_deg)
     region = None
     if region_mm is not None:
         x0, x1, y0, y1 = (v * 1e-3 for v in region_mm)
@@ -127,14 +131,13 @@ def _why(best, default) -> str:
 
 def _summary(result, spec, sphere: str, step_deg: float) -> dict:
     best, default = result.best, result.default
-    _, _, screen_step = _grids(sphere, step_deg)
     x0, x1, y0, y1 = result.region_m
     return {"best": _setup_entry(best), "default_coverage": round(default.coverage, 6),
             "default": _setup_entry(default) | ({"refused": default.refused} if default.refused else {}),
             "gain_points": round(100 * (best.coverage - default.coverage), 3), "why": _why(best, default),
             "ranking": [_setup_entry(s) for s in result.ranked], "n_setups": result.n_setups, "seed": result.seed,
             "fields_mT": [round(b * 1e3, 6) for b in spec.fields_T], "sphere": sphere, "step_deg": step_deg,
-            "screen_step_deg": screen_step, "grid_mm": spec.spacing_m * 1e3,
+            "screen_step_deg": screen_step_deg(step_deg), "grid_mm": spec.spacing_m * 1e3,
             "region_mm": [round(v * 1e3, 3) for v in (x0, x1, y0, y1)],
             "magnets": [m.name for m in spec.magnets], "scene": str(spec.setup.scene)}
 
