@@ -102,7 +102,7 @@ def prepare_run(plan: Plan, twin, run_dir: Path, resume: bool, speed: float, gat
 
 
 def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: bool = False, speed: float = 0.3,
-                 tolerances: Tolerances = Tolerances(), gate: SafetyGate | None = None, on_state=None) -> RunResult:
+                 tolerances: Tolerances = Tolerances(), gate: SafetyGate | None = None, on_waypoint=None) -> RunResult:
     """Run a plan on a robot, reading the Hall sensor at every waypoint.
 
     Parameters
@@ -126,8 +126,9 @@ def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: 
         What each waypoint must pass.
     gate : SafetyGate, optional
         The gate (default: a new one).
-    on_state : callable, optional
-        Called with the measured joints at each waypoint.
+    on_waypoint : callable, optional
+        Called at each waypoint reached with its log record (``stop_record``'s keys) and the number of
+        waypoints in the plan: what a live view shows.
 
     Returns
     -------
@@ -145,7 +146,7 @@ def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: 
         start = plan.waypoints[max(done) if done else 0]
         _return_to(twin, robot, gate, start.q, speed, log)
         for w in plan.waypoints[len(done) + 1:]:
-            _run_waypoint(plan, w, robot, hall, gate, speed, tolerances, log, on_state)
+            _run_waypoint(plan, w, robot, hall, gate, speed, tolerances, log, on_waypoint)
             done.add(w.index)
         log.append({"type": "done", "completed": len(done)})
     except BaseException as err:  # the arm is stopped whatever went wrong, the tool's own bugs included
@@ -166,7 +167,7 @@ def _stop(robot) -> None:
         pass
 
 
-def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_state) -> None:
+def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_waypoint) -> None:
     where = f"on the way to waypoint {w.index} ({w.label})"
     send(robot, _checked_segment(plan, w, robot.joints(), gate, speed, tol, log, where), speed, where=where)
     robot.settle(tol.settle_s)
@@ -174,8 +175,6 @@ def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_st
     if tol.sag_correction:
         q_cmd = correct_sag(gate.twin, robot, gate, w.q, w.B_pred_T, speed, settle_s=tol.settle_s, log=log)
     q_meas = robot.joints()
-    if on_state:
-        on_state(q_meas)
     finish = None
     if tol.refine and hall is not None and w.B_target_T is not None:
         from bridge.refine import refine_with_hall
@@ -190,6 +189,8 @@ def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_st
         record["tracking_error_rad"] = float(np.max(np.abs(q_meas - finish.q_cmd)))
     if hasattr(robot, "true_joints"):  # a simulated arm's ground truth, for the rehearsal's NV and scoring
         record["q_true"] = np.round(robot.true_joints(), 9).tolist()
+    if on_waypoint:
+        on_waypoint(record, len(plan.waypoints))
     failure = failed_check(f"waypoint {w.index}", record["tracking_error_rad"], reading,
                            np.array(record["B_pred_mT"]) * 1e-3, tol)
     if failure:

@@ -43,6 +43,7 @@ from twin.core.io import write_json
 from twin.core.rotations import fibonacci_sphere
 from twin.core.textfiles import read_toml
 from twin.design import FieldDesigner
+from twin.model.recording import Recorder
 from twin.model.twin import Twin
 from twin.planning.tour import best_order, move_seconds, tour_seconds
 
@@ -202,8 +203,9 @@ def session_summary(spec: SessionFile, results: list[dict], order: list[int], co
             "resumed_sites": resumed}
 
 
-def run_session(spec: SessionFile, out: Path, records: list[dict], log, progress=None) -> dict:
-    """Every site of ``spec`` not already in ``records`` (a resumed log), in the order of least motion."""
+def run_session(spec: SessionFile, out: Path, records: list[dict], log, progress=None, rerun=None) -> dict:
+    """Every site of ``spec`` not already in ``records`` (a resumed log), in the order of least motion;
+    ``rerun``: the arm recorded live (a recording target, ``twin.model.recording``)."""
     field_T, n = spec.session.field_mT * 1e-3, len(spec.site)
     base = session_base(spec)
     twins = [Twin(site_setup(base, s.sensor_mm)) for s in spec.site]
@@ -215,6 +217,7 @@ def run_session(spec: SessionFile, out: Path, records: list[dict], log, progress
     starts = [spread(c, np.array([t.state(q).B_sensor for q in c])) for t, c in zip(twins, candidates)]
     axes = hidden_axes(n, spec.session.seed)
     robot = connect_robot("sim", "pyniryo", base)
+    recorder, watching = _watching(rerun, base, robot)
     try:
         cost, from_start = motion_costs([s[0] for s in starts], robot.joints(), SPEED)
         order = best_order(cost, from_start)
@@ -230,11 +233,25 @@ def run_session(spec: SessionFile, out: Path, records: list[dict], log, progress
             if progress:
                 progress(len(results), n)
     finally:
+        if recorder:
+            watching.set()
+            recorder.close()
         robot.close()
     return session_summary(spec, results, order, cost, from_start, len(done))
 
 
-def session_job(path, out, resume: bool = False, progress: bool = False):
+def _watching(target, setup, robot):
+    """A recorder following the simulated arm (its joints are thread-safe) and the event that stops it, or
+    (None, None) without a target."""
+    if not target:
+        return None, None
+    recorder = Recorder(target, application_id="magtwin-session")
+    twin = Twin(setup)
+    recorder.log_model(twin)
+    return recorder, recorder.watch(twin, robot.joints, field=False)  # the field is each site's own sensor's
+
+
+def session_job(path, out, resume: bool = False, progress: bool = False, rerun=None):
     """``magtwin session``: session.jsonl (one record per finished site, append-only), session.json."""
     spec = load_session(path)
     digest = inputs_digest(spec.model_dump())
@@ -242,7 +259,8 @@ def session_job(path, out, resume: bool = False, progress: bool = False):
     with RunLog(Path(out) / "session.jsonl") as log:
         if not records:
             log.append({"type": "session", **spec.model_dump(), "inputs_sha256": digest})
-        summary = run_session(spec, Path(out), records, log, Progress("session: sites") if progress else None)
+        summary = run_session(spec, Path(out), records, log, Progress("session: sites") if progress else None,
+                              rerun)
     write_json(Path(out) / "session.json", summary)
     worst = max(s["field_angle_deg"] for s in summary["sites"])
     line = (f"{len(summary['sites'])} sites in the order {' '.join(summary['order'])}: every axis within 1 deg "

@@ -31,6 +31,23 @@ def magtwin_home(tmp_path_factory):
 
 
 @pytest.fixture(scope="session", autouse=True)
+def user_home_in_the_run(tmp_path_factory):
+    """What a library keeps in the user's home (rerun's analytics, Chromium's profile, matplotlib's font cache)
+    goes to the run's own folder: $HOME and the XDG folders, for this process and its subprocesses."""
+    home = tmp_path_factory.mktemp("home")
+    names = {"HOME": home, "XDG_CONFIG_HOME": home / ".config", "XDG_DATA_HOME": home / ".local" / "share",
+             "XDG_CACHE_HOME": home / ".cache", "XDG_STATE_HOME": home / ".local" / "state"}
+    previous = {name: os.environ.get(name) for name in names}
+    os.environ.update({name: str(path) for name, path in names.items()})
+    yield home
+    for name, value in previous.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
+
+
+@pytest.fixture(scope="session", autouse=True)
 def system_temp_in_the_run(tmp_path_factory):
     """What the code or a library puts in "the system temp" (an example's default output, Dask's scratch space)
     goes to the run's own temporary folder, for this process and the subprocesses the tests start."""

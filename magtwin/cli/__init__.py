@@ -38,6 +38,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     from magtwin.progress import Progress
 
     Progress.quiet = bool(getattr(args, "quiet", False))
+    from twin.model import web_viewer
+
+    web_viewer.send_announcements_to(sys.stderr if getattr(args, "json", False) else None)  # stdout: the JSON
+    try:
+        status = _run(args)
+        web_viewer.serve_until_interrupted()  # a --rerun web page keeps the finished recording until Ctrl-C
+        return status
+    finally:
+        web_viewer.stop_all()
+
+
+def _run(args) -> int:
     try:
         return args.func(args)
     except KeyboardInterrupt:

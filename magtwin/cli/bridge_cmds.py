@@ -16,6 +16,7 @@ def add_commands(sub) -> None:
     p.add_argument("--state-port", type=PORT, default=40011, help="read-only joint state for the Hall emulator")
     p.add_argument("--rosbridge-port", type=PORT, default=9090, help="rosbridge for pyniryo2 (0: none)")
     p.add_argument("--time-scale", type=number(0, 100), default=1.0, help="1 = real time, 0 = as fast as possible")
+    add_rerun(p)
     p.set_defaults(func=cmd_emulate_ned2)
     p = emulate.add_parser("hall", help="a virtual 2GO kit on a pseudo-terminal")
     add_setup_options(p)
@@ -72,7 +73,8 @@ def _jobs():
 
 def cmd_emulate_ned2(args) -> int:
     return emit(args, _jobs().emulate_ned2(setup_from_args(args), port=args.port, state_port=args.state_port,
-                                           rosbridge_port=args.rosbridge_port, time_scale=args.time_scale))
+                                           rosbridge_port=args.rosbridge_port, time_scale=args.time_scale,
+                                           rerun=args.rerun))
 
 
 def cmd_emulate_hall(args) -> int:

@@ -121,7 +121,8 @@ def add_json(p: argparse.ArgumentParser) -> None:
 
 def add_rerun(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rerun", metavar="TARGET", type=rerun_target,
-                   help="record to rerun: out.rrd, spawn, or connect[=ADDR]")
+                   help="record to rerun: out.rrd, spawn, connect[=ADDR], or web[=[HOST:]PORT] (a page for "
+                        "browsers, loopback port 9090 by default, served until Ctrl-C after the job)")
 
 
 def rerun_target(text: str) -> str:

@@ -15,7 +15,7 @@ def add_commands(sub) -> None:
                         "arm and magnet with only the experiment's sensor errors")
     p.add_argument("--out", default="rehearsal", metavar="DIR", help="output folder (default ./rehearsal)")
     p.add_argument("--rerun", metavar="TARGET", type=rerun_target,
-                   help="out.rrd, spawn or connect[=ADDR] (default DIR/rehearsal.rrd)")
+                   help="out.rrd, spawn, connect[=ADDR] or web[=[HOST:]PORT] (default DIR/rehearsal.rrd)")
     add_json(p)
     p.set_defaults(func=cmd_rehearse)
     _track_command(sub)
@@ -23,6 +23,7 @@ def add_commands(sub) -> None:
     p.add_argument("session", metavar="SESSION.toml", help="[session] scene, field_mT, seed; [[site]] name, sensor_mm")
     p.add_argument("--out", required=True, metavar="DIR", help="session.jsonl (one record per site), session.json")
     p.add_argument("--resume", action="store_true", help="go on with the interrupted session logged in DIR")
+    add_rerun(p)
     add_json(p)
     p.set_defaults(func=cmd_session)
 
@@ -79,4 +80,5 @@ def cmd_track(args) -> int:
 def cmd_session(args) -> int:
     from magtwin.session import session_job
 
-    return emit(args, session_job(args.session, args.out, args.resume, progress=not args.json))
+    return emit(args, session_job(args.session, args.out, args.resume, progress=not args.json,
+                                     rerun=args.rerun))

@@ -26,10 +26,10 @@ from twin.planning.plans import Plan
 def wait_for_stop(message: str) -> None:
     """Print ``message`` and block until Ctrl-C or SIGTERM (SIGINT is handled here, so an emulator started
     from a script in the background, where SIGINT arrives ignored, still stops on it)."""
-    print(message, flush=True)
     stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
+    for sig in (signal.SIGTERM, signal.SIGINT):  # before the message: a signal sent on reading it is not lost
         signal.signal(sig, lambda *_: stop.set())
+    print(message, flush=True)
     try:
         while not stop.wait(0.2):
             pass
@@ -37,10 +37,14 @@ def wait_for_stop(message: str) -> None:
         pass
 
 
-def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, time_scale=1.0) -> JobResult:
-    """A virtual Ned2 on loopback (pyniryo TCP, rosbridge for pyniryo2, a joint-state port), until Ctrl-C."""
+def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, time_scale=1.0,
+                 rerun=None) -> JobResult:
+    """A virtual Ned2 on loopback (pyniryo TCP, rosbridge for pyniryo2, a joint-state port), until Ctrl-C;
+    ``rerun``: the emulated arm recorded live (``--rerun web`` serves it to browsers)."""
     if not (np.isfinite(time_scale) and 0 <= time_scale <= 100):
         raise ConfigError(f"--time-scale must be between 0 (as fast as possible) and 100, got {time_scale:g}")
+    twin = Twin(setup)
+    recorder = _recorder(rerun, twin)  # before anything listens: a bad target is refused first
     emu = Ned2Emulator(setup, port=port, state_port=state_port, time_scale=time_scale)
     try:
         emu.start()
@@ -57,11 +61,15 @@ def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, ti
             emu.stop()
             raise ConfigError(f"cannot serve rosbridge on 127.0.0.1:{rosbridge_port} ({err}): choose a free "
                               f"--rosbridge-port (0 for none)") from None
+    watching = recorder.watch(twin, emu.sim.joints) if recorder else None
     try:
         wait_for_stop(f"Ned2 emulator: pyniryo TCP on 127.0.0.1:{emu.port}, "
                       + (f"rosbridge (pyniryo2) on 127.0.0.1:{rosbridge.port}, " if rosbridge else "")
                       + f"joint state on 127.0.0.1:{emu.state_port} (Ctrl-C to stop)")
     finally:
+        if watching:
+            watching.set()
+            recorder.close()
         if rosbridge:
             rosbridge.stop()
         emu.stop()
@@ -92,13 +100,13 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
     prepare_run(plan, twin, Path(out), resume, speed, gate)  # refuse before anything connects or moves
     robot_link = connect_robot(robot, client, twin.setup)
     recorder = _recorder(rerun, twin)
-    on_state = (lambda q: recorder.log_frame(twin, q, B_pred_T=twin.state(q).B_sensor)) if recorder else None
+    on_waypoint = (lambda record, total: recorder.log_waypoint(twin, record, total)) if recorder else None
     try:
         sensor = connect_hall(hall, twin, robot_link)
         if refine and sensor is None:
             raise ConfigError("--refine corrects each pose from the Hall reading: give a Hall sensor (--hall)")
         result = execute_plan(plan, twin, robot_link, sensor, out, resume=resume, speed=speed, gate=gate,
-                              on_state=on_state, tolerances=Tolerances(refine=refine))
+                              on_waypoint=on_waypoint, tolerances=Tolerances(refine=refine))
     finally:
         robot_link.close()
         if recorder:

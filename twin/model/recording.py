@@ -5,16 +5,19 @@ Entities: ``world/<body>/<geom>`` (static shapes, each under its body's per-fram
 ``world/field/{target,predicted,measured}`` (arrows at the sensor, 1 cm per mT), ``world/tcp_path``,
 ``plots/B/{x,y,z}/{predicted,measured}`` (mT), ``plots/joints/joint_i`` (deg), ``maps/<name>`` (images).
 Whole trajectories go in with the columnar API (``send_columns``); ``log_frame`` logs one live frame.
-Targets: a file (``out.rrd``), ``spawn`` (a viewer), ``connect`` or ``connect=ADDR`` (a running viewer).
+Targets: a file (``out.rrd``), ``spawn`` (a viewer), ``connect`` or ``connect=ADDR`` (a running viewer),
+``web``, ``web=PORT`` or ``web=HOST:PORT`` (a page for browsers, ``twin.model.web_viewer``).
 Uses its own RecordingStream, so nothing leaks into other rerun users in the process.
 """
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
 
 from twin.core.lazy import lazy_module
+from twin.model.web_viewer import WebViewer, check_free, is_web_target, parse_web_target
 
 mujoco = lazy_module("mujoco")
 
@@ -40,7 +43,8 @@ def blueprint():
 def check_recording_target(target: str | Path) -> str:
     """``target`` if a recording can go there, else ConfigError in one line: checked before any work, so a long
     job does not lose its recording (or its results) at the end. A file must be ``.rrd`` in a folder that exists
-    or can be made and is writable; ``spawn``; ``connect`` or ``connect=ADDR`` with an address."""
+    or can be made and is writable; ``spawn``; ``connect`` or ``connect=ADDR`` with an address; ``web[=[HOST:]PORT]``
+    with a port free on that address."""
     import os
 
     from twin.core.errors import ConfigError
@@ -48,9 +52,13 @@ def check_recording_target(target: str | Path) -> str:
     target = str(target)
     if target == "spawn" or target == "connect" or (target.startswith("connect=") and len(target) > len("connect=")):
         return target
+    if is_web_target(target):
+        check_free(parse_web_target(target), target)
+        return target
     path = Path(target)
     if path.suffix != ".rrd":
-        raise ConfigError(f"--rerun {target!r}: give a file ending in .rrd, spawn, or connect[=ADDR]")
+        raise ConfigError(f"--rerun {target!r}: give a file ending in .rrd, spawn, connect[=ADDR] or "
+                          "web[=[HOST:]PORT]")
     if path.is_dir():
         raise ConfigError(f"--rerun {target}: is a folder; give a file name ending in .rrd")
     blocked = next((a for a in path.parents if a.exists() and not a.is_dir()), None)
@@ -69,8 +77,13 @@ class Recorder:
         self.rr = rr
         self.rec = rr.RecordingStream(application_id)
         target = str(target)
+        self.web = None
         if target == "spawn":
             self.rec.spawn(default_blueprint=blueprint())
+        elif is_web_target(target):
+            self.web = WebViewer(parse_web_target(target), target)
+            self.rec.connect_grpc(self.web.grpc_url, default_blueprint=blueprint())
+            self.web.announce()
         elif target.startswith("connect"):
             _, _, addr = target.partition("=")
             self.rec.connect_grpc(addr or "rerun+http://127.0.0.1:9876/proxy", default_blueprint=blueprint())
@@ -163,6 +176,39 @@ class Recorder:
                             B_meas_T=None if B_meas_T is None else np.asarray(B_meas_T)[None],
                             B_target_T=None if B_target_T is None else np.asarray(B_target_T)[None])
 
+    def log_waypoint(self, twin, record: dict, total: int) -> None:
+        """One waypoint of a run as it happens (``bridge.run.stop_record``'s keys, mT): the arm at its measured
+        joints, the twin's predicted field, the Hall reading and the target as arrows at the sensor, and the run's
+        progress (``plots/progress/waypoints_done``, a text line under ``log/run``)."""
+        fields = {name: None if record.get(key) is None else np.asarray(record[key], float) * 1e-3
+                  for name, key in (("B_pred_T", "B_pred_mT"), ("B_meas_T", "B_meas_mT"))}
+        target = record.get("target") or {}
+        if target.get("B_target_mT") is not None:
+            fields["B_target_T"] = np.asarray(target["B_target_mT"], float) * 1e-3
+        self.log_frame(twin, record["q_meas"], **fields)
+        self.rec.set_time("step", sequence=self._frames - 1)
+        self.rec.log("plots/progress/waypoints_done", self.rr.Scalars(float(record["index"])))
+        line = f"waypoint {record['index']} of {total - 1} ({record.get('label', '')})"
+        if fields["B_meas_T"] is not None:
+            line += f": Hall {np.round(record['B_meas_mT'], 3).tolist()} mT, twin {np.round(record['B_pred_mT'], 3).tolist()} mT"
+        self.rec.log("log/run", self.rr.TextLog(line))
+
+    def watch(self, twin, joints, period_s: float = 0.1, field: bool = True) -> threading.Event:
+        """Log the arm live from ``joints()`` (a thread-safe callable: a simulated arm's) every ``period_s``
+        while it moves, with the twin's field at the sensor (``field``); set the returned event to stop."""
+        stop = threading.Event()
+
+        def follow():
+            last = None
+            while not stop.wait(period_s):
+                q = np.asarray(joints(), float)
+                if last is None or np.max(np.abs(q - last)) > 1e-5:
+                    self.log_frame(twin, q, B_pred_T=twin.state(q).B_sensor if field else None)
+                    last = q
+
+        threading.Thread(target=follow, daemon=True, name="rerun-watch").start()
+        return stop
+
     def log_axis_tracking(self, times_s, origin, estimates, cones_rad, fields_T, true_axes=None,
                           frame_rot=np.eye(3)) -> None:
         """An NV axis followed over time (``magtwin track``): at the sensor, arrows of the estimated axis, the
@@ -193,5 +239,7 @@ class Recorder:
         self.rec.log(f"maps/{name}", self.rr.Image(np.asarray(Image.open(png_path).convert("RGB"))), static=True)
 
     def close(self) -> None:
+        """Flush and end the stream. A web viewer keeps serving what was sent until the process ends, or until
+        Ctrl-C in ``web_viewer.serve_until_interrupted`` (what the commands call when their job is done)."""
         self.rec.flush()
         self.rec.disconnect()
