@@ -12,10 +12,12 @@ message may arrive in pieces however far apart, and anything that is not a well-
 invalid UTF-8, JSON that is not an object, wrong parameters) gets a KO or, when the framing itself is broken,
 the connection closed, while the server goes on.
 
-Emulator-only commands (not Niryo's), for tests and for hand-guiding from the emulator side:
-``EMULATOR_SET_JOINTS [q1..q6]`` (learning mode only), ``EMULATOR_RAISE_COLLISION``, ``EMULATOR_STALL [s]``
-(the next MOVE never finishes within s seconds, 0 <= s <= 600). A second, read-only "state" port answers one
-JSON line of joints per connection (the Hall emulator's view of the arm).
+Emulator-only commands (not Niryo's): ``EMULATOR_SET_JOINTS [q1..q6]`` moves the arm as a hand would, in learning
+mode only. Two faults for tests, answered only when the emulator was started with ``fault_injection=True``
+(``magtwin emulate ned2 --fault-injection``), since any client could otherwise spoil the arm for every other:
+``EMULATOR_RAISE_COLLISION`` and ``EMULATOR_STALL [s]`` (the next MOVE never finishes within s seconds,
+0 <= s <= 600). A second, read-only "state" port answers one JSON line of joints per connection (the Hall
+emulator's view of the arm).
 """
 from __future__ import annotations
 
@@ -115,8 +117,9 @@ def _joints(values, what: str = "joints") -> np.ndarray:
 
 class Ned2Emulator:
     def __init__(self, setup=None, host: str = "127.0.0.1", port: int = 40001, state_port: int | None = None,
-                 time_scale: float = 1.0, idle_timeout_s: float = IDLE_TIMEOUT_S):
+                 time_scale: float = 1.0, idle_timeout_s: float = IDLE_TIMEOUT_S, fault_injection: bool = False):
         self.sim = SimRobot(setup, time_scale=time_scale)
+        self.fault_injection = fault_injection
         self.host, self.port, self.state_port = host, port, state_port
         self.idle_timeout_s = idle_timeout_s
         self.velocity_percent = 100
@@ -281,10 +284,16 @@ class Ned2Emulator:
         return []
 
     def _cmd_emulator_raise_collision(self):
+        self._check_faults_allowed("EMULATOR_RAISE_COLLISION")
         self.sim.raise_collision()
         return []
 
+    def _check_faults_allowed(self, command: str) -> None:
+        if not self.fault_injection:
+            raise PermissionError(f"{command} injects a fault: start the emulator with --fault-injection to allow it")
+
     def _cmd_emulator_stall(self, seconds):
+        self._check_faults_allowed("EMULATOR_STALL")
         value = float(seconds)
         if not 0 <= value <= 600:
             raise ValueError(f"stall time must be between 0 and 600 s, got {seconds!r}")

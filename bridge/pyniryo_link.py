@@ -10,6 +10,8 @@ short (one via-point) and stops by not sending more.
 """
 from __future__ import annotations
 
+import socket
+
 import numpy as np
 
 from bridge.robot import ConnectionLost, RobotError, RobotLink, checked_joints, parse_bool
@@ -122,12 +124,16 @@ class PyNiryoLink(RobotLink):
 def _close_quietly(robot) -> None:
     if robot is None:
         return
+    sock = getattr(robot, "_NiryoRobot__client_socket", None)  # before close_connection forgets it
     try:
         robot.close_connection()
     except Exception:  # noqa: BLE001 - closing a broken link must not raise
         pass
-    sock = getattr(robot, "_NiryoRobot__client_socket", None)
     if sock is not None:  # a handshake that never finished leaves the socket open: unblock its reader
+        try:  # shutdown, not only close: a close leaves another thread's recv() blocked on Linux
+            sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
         try:
             sock.close()
         except OSError:

@@ -82,27 +82,38 @@ class RunResult:
     stopped: str | None = None
 
 
-def prepare_run(plan: Plan, twin, run_dir: Path, resume: bool, speed: float, gate: SafetyGate) -> tuple[str, set]:
-    """Everything checked before the first command: the plan's setup, the whole plan through the gate, and the
-    log (new, or made for this very plan). Returns the plan's digest and the waypoints already done."""
+@dataclass(frozen=True)
+class PreparedRun:
+    """What ``prepare_run`` found: the plan it checked, its digest and the waypoints already done."""
+
+    plan: Plan
+    digest: str
+    done: frozenset
+
+
+def prepare_run(plan: Plan, twin, run_dir: Path, resume: bool, speed: float, gate: SafetyGate,
+                progress=None) -> PreparedRun:
+    """Everything checked before the first command: the plan's setup, the whole plan through the gate (``progress``
+    is told the segments checked), and the log (new, or made for this very plan)."""
     check_setup(plan, setup_fingerprint(twin))
-    gate.check_plan(plan, speed)
+    gate.check_plan(plan, speed, progress=progress)
     digest = plan.content_sha256
     log_path = run_dir / LOG_NAME
     if not resume:
         check_new_log(log_path)
-        return digest, set()
+        return PreparedRun(plan, digest, frozenset())
     done = set(completed_waypoints(check_resumable(log_path, digest)))
     if done != set(range(1, len(done) + 1)):
         raise RunLogError(f"{log_path}: completed waypoints {sorted(done)} are not a prefix of the plan")
     if len(done) > plan.n_targets:
         raise RunLogError(f"{log_path} says {len(done)} waypoints were done, but this plan has "
                           f"{plan.n_targets}: the log was changed after it was written")
-    return digest, done
+    return PreparedRun(plan, digest, frozenset(done))
 
 
 def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: bool = False, speed: float = 0.3,
-                 tolerances: Tolerances = Tolerances(), gate: SafetyGate | None = None, on_waypoint=None) -> RunResult:
+                 tolerances: Tolerances = Tolerances(), gate: SafetyGate | None = None, on_waypoint=None,
+                 prepared: PreparedRun | None = None) -> RunResult:
     """Run a plan on a robot, reading the Hall sensor at every waypoint.
 
     Parameters
@@ -129,6 +140,9 @@ def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: 
     on_waypoint : callable, optional
         Called at each waypoint reached with its log record (``stop_record``'s keys) and the number of
         waypoints in the plan: what a live view shows.
+    prepared : PreparedRun, optional
+        ``prepare_run``'s result for this very plan, run folder and resume flag, when the caller checked before
+        connecting: not checked twice (a plan of 10 000 waypoints takes seconds to check).
 
     Returns
     -------
@@ -137,7 +151,9 @@ def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: 
     """
     run_dir = Path(run_dir)
     gate = gate or SafetyGate(twin)
-    digest, done = prepare_run(plan, twin, run_dir, resume, speed, gate)
+    if prepared is None or prepared.plan is not plan:
+        prepared = prepare_run(plan, twin, run_dir, resume, speed, gate)
+    digest, done = prepared.digest, set(prepared.done)
     log = RunLog(run_dir / LOG_NAME)
     stopped = None
     try:

@@ -159,15 +159,18 @@ class SafetyGate:
             self._refuse(f"{prefix}motion contains NaN or infinite joint values")
         return path
 
-    def check_plan(self, plan, speed: float = 0.3) -> None:
+    def check_plan(self, plan, speed: float = 0.3, progress=None) -> None:
         """Every segment of a ``twin.planning.plans.Plan`` through ``check`` and every predicted field finite, before
-        anything moves; UnsafeMotion naming the first bad waypoint."""
+        anything moves; UnsafeMotion naming the first bad waypoint. ``progress(done, total)``, when given, is told
+        the segments checked."""
         for w in plan.waypoints:
             if not (np.all(np.isfinite(w.q)) and np.all(np.isfinite(w.B_pred_T))):
                 self._refuse(f"waypoint {w.index} ({w.label}): non-finite joints or predicted field")
         first = plan.waypoints[0]  # every segment checks the points it moves to; the start is nobody's
         self._check_speed_and_limits(np.stack([first.q, first.q]), speed,
                                      f"plan waypoint {first.index} ({first.label}), where it starts: ")
-        for seg in plan.segments:
+        for k, seg in enumerate(plan.segments, 1):
             w = plan.waypoints[seg.end]
             self.check(seg.q[0], seg.via, speed, where=f"plan segment to waypoint {w.index} ({w.label})")
+            if progress is not None and (k % 100 == 0 or k == len(plan.segments)):
+                progress(k, len(plan.segments))

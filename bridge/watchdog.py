@@ -1,9 +1,10 @@
 """Deadlines for blocking client calls: the Niryo clients' sockets block without a timeout once connected, so
 every call runs in a worker thread and the caller waits at most ``timeout_s``. A call that overruns is
-abandoned (its thread is left to die with the closed connection) and a fresh worker serves the next call."""
+abandoned: its thread is a daemon, left to die with the closed connection, so it never holds the process open
+at exit (a ``concurrent.futures`` worker would: the interpreter joins those before it ends)."""
 from __future__ import annotations
 
-import concurrent.futures as cf
+import threading
 
 
 class Overrun(Exception):
@@ -13,19 +14,30 @@ class Overrun(Exception):
 class Watchdog:
     def __init__(self, name: str):
         self.name = name
-        self._pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self._calls = 0
 
     def call(self, fn, *args, timeout_s: float):
-        future = self._pool.submit(fn, *args)
-        try:
-            return future.result(timeout=timeout_s)
-        except cf.TimeoutError:
-            self.reset()
-            raise Overrun(f"no answer within {timeout_s:.1f} s") from None
+        """``fn(*args)`` within ``timeout_s``: its result, its exception, or Overrun."""
+        outcome: dict = {}
+
+        def work():
+            try:
+                outcome["value"] = fn(*args)
+            except BaseException as err:  # noqa: BLE001 - handed to the caller as it is
+                outcome["error"] = err
+
+        self._calls += 1
+        worker = threading.Thread(target=work, daemon=True, name=f"{self.name}-{self._calls}")
+        worker.start()
+        worker.join(timeout_s)
+        if worker.is_alive():
+            raise Overrun(f"no answer within {timeout_s:.1f} s")
+        if "error" in outcome:
+            raise outcome["error"]
+        return outcome["value"]
 
     def reset(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        self._pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix=self.name)
+        """Nothing to drop: an abandoned call's thread ends with its connection."""
 
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        """As ``reset``: kept so that a link's close reads the same for every client."""

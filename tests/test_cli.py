@@ -114,3 +114,22 @@ def test_a_bad_recording_target_is_refused_before_any_work(tmp_path):
                 main([*command, "--rerun", str(target)])
             assert exit_.value.code == 2 and says in err.getvalue() and len(err.getvalue().splitlines()) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]  # nothing was started
+
+
+ZEROS = ["--joints", "0", "0", "0", "0", "0", "0"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("argv", [["field", "--tool", "{fifo}", *ZEROS], ["field", "--setup", "{fifo}", *ZEROS],
+                                  ["field", "--calibration", "{fifo}", *ZEROS], ["run", "{fifo}", "--out", "{out}"],
+                                  ["ik", "--targets", "{fifo}"]])
+def test_a_fifo_given_as_a_file_is_one_line_not_a_hang(tmp_path, argv):
+    import os
+    import subprocess
+    import sys
+
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    argv = [a.format(fifo=fifo, out=tmp_path / "out") for a in argv]
+    p = subprocess.run([sys.executable, "-m", "magtwin", *argv], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "fifo" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

@@ -66,6 +66,20 @@ def test_run_against_a_silent_peer_gives_up_with_one_line(plan3, tmp_path, clien
 
 
 @pytest.mark.parametrize("client", ["pyniryo", "pyniryo2"])
+def test_run_aimed_at_the_emulators_state_port_ends_with_one_line(plan3, tmp_path, client):
+    """The joint-state port speaks another protocol: the run says so and exits (it used to hang after its line)."""
+    pytest.importorskip(client)
+    from bridge.emulator_ned2 import Ned2Emulator
+
+    with Ned2Emulator(port=0, state_port=0, time_scale=0) as emu:
+        p = subprocess.run([*MAGTWIN, "run", str(plan3.save(tmp_path / "plan.json")), "--robot",
+                            f"127.0.0.1:{emu.state_port}", "--client", client, "--out", str(tmp_path / "run")],
+                           capture_output=True, text=True, timeout=90)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert f"127.0.0.1:{emu.state_port}" in p.stderr and "Ned2" in p.stderr
+
+
+@pytest.mark.parametrize("client", ["pyniryo", "pyniryo2"])
 def test_cli_emulators_and_run(twin, plan20, tmp_path, client):
     """magtwin emulate ned2 + magtwin emulate hall + magtwin run, as separate processes, with either client."""
     pytest.importorskip(client)

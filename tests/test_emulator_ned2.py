@@ -15,7 +15,7 @@ pytestmark = pytest.mark.slow  # subprocesses, emulators or the rehearsal: not i
 
 @pytest.fixture
 def emulator():
-    with Ned2Emulator(port=0, state_port=0, time_scale=0) as emu:
+    with Ned2Emulator(port=0, state_port=0, time_scale=0, fault_injection=True) as emu:
         yield emu
 
 
@@ -103,6 +103,16 @@ def test_two_clients_at_once_are_both_served(emulator):
     for t in threads:
         t.join(timeout=20)
     assert len(results) == 4 and all(r["status"] == "OK" for r in results)
+
+
+def test_fault_commands_are_refused_unless_the_emulator_allows_them():
+    """No client can stall or fault the arm for the others unless the emulator was started for tests."""
+    with Ned2Emulator(port=0, time_scale=0) as emu:
+        for command, params in (("EMULATOR_STALL", [30]), ("EMULATOR_RAISE_COLLISION", [])):
+            with pytest.raises(RuntimeError, match="--fault-injection"):
+                emulator_command("127.0.0.1", emu.port, command, *params)
+        assert emu._stall_s == 0 and not emu.sim.collision_detected()
+        _pyniryo_still_works(emu)
 
 
 def test_after_a_collision_is_cleared_a_move_really_moves(emulator):

@@ -272,7 +272,7 @@ def test_serial_line_parser(line):
 def emulator():
     from bridge.emulator_ned2 import Ned2Emulator
 
-    with Ned2Emulator(port=0, time_scale=0) as emu:
+    with Ned2Emulator(port=0, time_scale=0, fault_injection=True) as emu:
         yield emu
 
 

@@ -211,3 +211,22 @@ def test_run_cli_refuses_with_one_line_and_sends_nothing(plan3, tmp_path):
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and says in p.stderr and len(p.stderr.strip().splitlines()) == 1, (args, p.stderr)
         assert not (tmp_path / "r").exists()
+
+
+def test_the_whole_plan_is_checked_once_before_connecting_and_reports_progress(plan20, tmp_path, monkeypatch):
+    """A plan of 10 000 waypoints takes seconds to check: the run job checks it before it connects and once only,
+    with a bar that counts the segments."""
+    from bridge.safety import SafetyGate
+    from magtwin.jobs import bridge_jobs
+
+    calls, reports = [], []
+    original = SafetyGate.check_plan
+
+    def counted(self, plan, speed=0.3, progress=None):
+        calls.append(plan.content_sha256)
+        return original(self, plan, speed, progress=lambda done, total: reports.append((done, total)))
+
+    monkeypatch.setattr(SafetyGate, "check_plan", counted)
+    result = bridge_jobs.run(None, plan20.save(tmp_path / "plan.json"), robot="sim", hall="sim", out=tmp_path / "run")
+    assert result.summary["completed"] == plan20.n_targets and len(calls) == 1
+    assert reports and reports[-1] == (len(plan20.segments), len(plan20.segments))

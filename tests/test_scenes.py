@@ -98,6 +98,23 @@ def test_bad_meshes_give_clear_errors_and_write_nothing(home):
         import_scene(_ring(home / "r.stl"), "bad", "inch", (0, 0, 0, 0, 0, 0), (300, 0, 100))
 
 
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
+def test_a_mesh_with_a_non_finite_vertex_is_refused_at_once(home, bad):
+    """trimesh's own processing drops such a vertex and its faces silently: the file must be fixed, not guessed."""
+    mesh = home / f"{bad}.obj"
+    mesh.write_text(f"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 {bad}\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 5\nf 2 3 5\n")
+    with pytest.raises(SceneError, match="vertex 4 \\(of 5\\) has a non-finite coordinate"):
+        import_scene(mesh, "bad", "m", (0, 0, 0, 0, 0, 0), (0.3, 0, 0.1))
+
+
+def test_a_fifo_is_refused_not_waited_on(home):
+    import os
+
+    os.mkfifo(home / "pipe.stl")
+    with pytest.raises(SceneError, match="is a fifo, not a regular file"):
+        import_scene(home / "pipe.stl", "bad", "m", (0, 0, 0, 0, 0, 0), (0.3, 0, 0.1))
+
+
 def test_wrong_units_warn(home):
     mesh = _ring(home / "ring.stl")  # 120 mm across, declared as metres
     with warnings.catch_warnings(record=True) as caught:

@@ -16,6 +16,9 @@ def add_commands(sub) -> None:
     p.add_argument("--state-port", type=PORT, default=40011, help="read-only joint state for the Hall emulator")
     p.add_argument("--rosbridge-port", type=PORT, default=9090, help="rosbridge for pyniryo2 (0: none)")
     p.add_argument("--time-scale", type=number(0, 100), default=1.0, help="1 = real time, 0 = as fast as possible")
+    p.add_argument("--fault-injection", action="store_true",
+                   help="answer the test commands EMULATOR_STALL and EMULATOR_RAISE_COLLISION (off: refused, so "
+                        "no client can spoil the arm for the others)")
     add_rerun(p)
     p.set_defaults(func=cmd_emulate_ned2)
     p = emulate.add_parser("hall", help="a virtual 2GO kit on a pseudo-terminal")
@@ -74,7 +77,7 @@ def _jobs():
 def cmd_emulate_ned2(args) -> int:
     return emit(args, _jobs().emulate_ned2(setup_from_args(args), port=args.port, state_port=args.state_port,
                                            rosbridge_port=args.rosbridge_port, time_scale=args.time_scale,
-                                           rerun=args.rerun))
+                                           rerun=args.rerun, fault_injection=args.fault_injection))
 
 
 def cmd_emulate_hall(args) -> int:

@@ -16,6 +16,7 @@ from bridge.runlog import HALL_CSV_HEADER, is_hall_csv, run_summary, waypoint_re
 from bridge.safety import SafetyGate
 from bridge.teach import TeachSession
 from magtwin.jobs import JobResult
+from magtwin.progress import Progress
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, check_replaceable, write_csv
 from twin.model.recording import Recorder
@@ -38,14 +39,16 @@ def wait_for_stop(message: str) -> None:
 
 
 def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, time_scale=1.0,
-                 rerun=None) -> JobResult:
+                 rerun=None, fault_injection=False) -> JobResult:
     """A virtual Ned2 on loopback (pyniryo TCP, rosbridge for pyniryo2, a joint-state port), until Ctrl-C;
-    ``rerun``: the emulated arm recorded live (``--rerun web`` serves it to browsers)."""
+    ``rerun``: the emulated arm recorded live (``--rerun web`` serves it to browsers); ``fault_injection``: the
+    test commands that stall a move or raise a collision are answered (off: refused)."""
     if not (np.isfinite(time_scale) and 0 <= time_scale <= 100):
         raise ConfigError(f"--time-scale must be between 0 (as fast as possible) and 100, got {time_scale:g}")
     twin = Twin(setup)
     recorder = _recorder(rerun, twin)  # before anything listens: a bad target is refused first
-    emu = Ned2Emulator(setup, port=port, state_port=state_port, time_scale=time_scale)
+    emu = Ned2Emulator(setup, port=port, state_port=state_port, time_scale=time_scale,
+                       fault_injection=fault_injection)
     try:
         emu.start()
     except OSError as err:
@@ -97,7 +100,7 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
     plan = Plan.load(plan_file)
     twin = Twin(setup)
     gate = SafetyGate(twin)
-    prepare_run(plan, twin, Path(out), resume, speed, gate)  # refuse before anything connects or moves
+    prepared = _prepared(plan, twin, Path(out), resume, speed, gate)  # refused before anything connects or moves
     robot_link = connect_robot(robot, client, twin.setup)
     recorder = _recorder(rerun, twin)
     on_waypoint = (lambda record, total: recorder.log_waypoint(twin, record, total)) if recorder else None
@@ -106,7 +109,7 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
         if refine and sensor is None:
             raise ConfigError("--refine corrects each pose from the Hall reading: give a Hall sensor (--hall)")
         result = execute_plan(plan, twin, robot_link, sensor, out, resume=resume, speed=speed, gate=gate,
-                              on_waypoint=on_waypoint, tolerances=Tolerances(refine=refine))
+                              on_waypoint=on_waypoint, tolerances=Tolerances(refine=refine), prepared=prepared)
     finally:
         robot_link.close()
         if recorder:
@@ -117,6 +120,15 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
               f"log {result.log} (continue with --resume)", file=sys.stderr)
         return JobResult(summary, f"{result.completed} of {result.total} waypoints done", exit_code=3)
     return JobResult(summary, f"{result.completed} of {result.total} waypoints done; log {result.log}")
+
+
+def _prepared(plan, twin, out: Path, resume: bool, speed: float, gate):
+    """``prepare_run``, with a bar while a long plan's segments go through the gate."""
+    bar = Progress("run: checking the plan", len(plan.segments)) if len(plan.segments) >= 500 else None
+    prepared = prepare_run(plan, twin, out, resume, speed, gate, progress=bar)
+    if bar:
+        bar.done(f"{len(plan.segments)} segments through the safety gate")
+    return prepared
 
 
 def _recorder(target, twin):

@@ -14,14 +14,29 @@ from twin.core.errors import ConfigError
 DEFAULT_MAX_BYTES = 16 * 2**20  # no input file of ours is anywhere near this
 
 
+def check_regular_file(path: Path, what: str = "file", error: type[Exception] = ConfigError) -> None:
+    """``error`` when ``path`` is a folder, a fifo, a device or a socket: opening a fifo waits for a writer for
+    ever, a device may never end. Missing files pass (the open that follows says so)."""
+    import stat
+
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return
+    if stat.S_ISDIR(mode):
+        raise error(f"{what} {path} is a folder, not a file")
+    if not stat.S_ISREG(mode):
+        kind = "a fifo" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "a device"
+        raise error(f"{what} {path} is {kind}, not a regular file")
+
+
 def read_text(path: Path | str, what: str = "file", *, max_bytes: int = DEFAULT_MAX_BYTES,
               error: type[Exception] = ConfigError) -> str:
     """The UTF-8 text of ``path`` (a leading byte-order mark, which spreadsheet programs write, dropped);
     ``error`` (one line) when it is missing, a folder, unreadable, too large, binary or not UTF-8."""
     path = Path(path)
     try:
-        if path.is_dir():
-            raise error(f"{what} {path} is a folder, not a file")
+        check_regular_file(path, what, error)
         with path.open("rb") as fh:
             data = fh.read(max_bytes + 1)
     except FileNotFoundError:

@@ -25,6 +25,7 @@ from twin.core.assets import asset, builtin_scenes, magtwin_home, user_scenes_di
 from twin.core.errors import MagtwinError
 from twin.core.io import atomic_write_text
 from twin.core.rotations import rpy_to_matrix
+from twin.core.textfiles import check_regular_file
 
 COACD_DEFAULTS = {"threshold": 0.05, "seed": 0, "max_convex_hull": -1, "preprocess_resolution": 50}
 TABLE = {"size": (0.45, 0.45, 0.01), "pos": (0.15, 0.0, -0.01)}  # optical table top, surface at z = 0
@@ -110,18 +111,24 @@ class ImportResult:
 def _load_mesh(mesh_path: Path):
     import trimesh
 
+    check_regular_file(mesh_path, "mesh file", SceneError)
     if not mesh_path.is_file():
         raise SceneError(f"mesh file {mesh_path} does not exist")
     if mesh_path.suffix.lower() not in (".stl", ".obj", ".ply"):
         raise SceneError(f"mesh file {mesh_path.name}: unsupported format {mesh_path.suffix!r}; use .stl, .obj or .ply")
-    try:
-        mesh = trimesh.load(mesh_path, force="mesh")
+    try:  # unprocessed first: trimesh's processing drops non-finite vertices (and their faces) without a word
+        raw = trimesh.load(mesh_path, force="mesh", process=False)
     except Exception as err:  # noqa: BLE001 - trimesh raises many types for corrupt files
         raise SceneError(f"mesh file {mesh_path.name} cannot be read: {err}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+    if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
         raise SceneError(f"mesh file {mesh_path.name} holds no triangles")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise SceneError(f"mesh file {mesh_path.name} has non-finite vertex coordinates")
+    bad = np.flatnonzero(~np.all(np.isfinite(raw.vertices), axis=1))
+    if len(bad):
+        raise SceneError(f"mesh file {mesh_path.name}: vertex {bad[0] + 1} (of {len(raw.vertices)}) has a "
+                         f"non-finite coordinate {raw.vertices[bad[0]].tolist()}; fix the file")
+    mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=True)
+    if len(mesh.faces) == 0:
+        raise SceneError(f"mesh file {mesh_path.name} holds no triangles of nonzero area")
     return mesh
 
 
