@@ -59,6 +59,18 @@ class TargetsSection(_Strict):
     step_deg: float = Field(30.0, gt=0, le=90)
     final_field_mT: float = Field(5.0, gt=0)
 
+    @field_validator("step_deg")
+    @classmethod
+    def _grid_within_bounds(cls, v):
+        """Refused when read, before anything is allocated: the octant grid is (90 / step + 1) squared."""
+        from twin.studies.scan import MAX_GRID_TARGETS
+
+        n = (int(90 / v) + 1) ** 2
+        if n > MAX_GRID_TARGETS:
+            raise ValueError(f"a {v:g}-degree step makes an octant grid of {n} targets, more than the "
+                             f"{MAX_GRID_TARGETS} magtwin takes (a step of at least 0.64 deg)")
+        return v
+
 
 class NVSection(_Strict):
     D_GHz: float = Field(2.870, gt=0)

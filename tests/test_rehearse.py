@@ -164,6 +164,8 @@ def test_a_failed_rehearsal_leaves_the_folder_as_it_was(rehearsal, tmp_path):
     ("[noise]\nhall_noise_mT = inf\n", "noise.hall_noise_mT: input should be a finite number"),
     ("[noise]\nodmr_counts = 1e300\n", "noise.odmr_counts"),
     ("", "holds no table"),
+    ("[targets]\nstep_deg = 1e-6\n", "more than the 20000 magtwin takes"),  # was a kernel kill (memory)
+    ("[targets]\nstep_deg = 0.5\n", "an octant grid of 32761 targets"),  # each axis fine, their product not
 ])
 def test_broken_experiment_file(tmp_path, content, says):
     path = tmp_path / "exp.toml"

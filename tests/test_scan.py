@@ -117,3 +117,15 @@ def test_a_scan_is_the_same_on_any_number_of_workers(monkeypatch):
         if sol.ok:
             np.testing.assert_allclose(sol.q, p.q, atol=1e-12)
             q_prev = sol.q
+
+
+def test_a_grid_whose_axes_pass_but_whose_product_is_too_large_is_refused_before_any_work(twin):
+    from twin.core.errors import ConfigError
+    from twin.studies.design_grid import run_design
+    from twin.studies.scan import grid, run_scan
+
+    ay, az = grid(0, 90, 0.5, "alpha_y"), grid(0, 90, 0.5, "alpha_z")  # 181 each: 32 761 targets
+    with pytest.raises(ConfigError, match="32761 targets"):
+        run_scan(twin, field_T=5e-3, alpha_y=ay, alpha_z=az)
+    with pytest.raises(ConfigError, match="32761 targets"):
+        run_design(twin, 5e-3, ay, az)

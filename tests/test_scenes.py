@@ -1,5 +1,6 @@
 """Built-in lab scenes and the import of a user's mesh."""
 import json
+import re
 import subprocess
 import sys
 import warnings
@@ -175,3 +176,32 @@ def test_a_sensor_inside_an_obstacle_is_refused(home):
 
     with pytest.raises(ConfigError, match="inside stage"):
         Twin(Setup(scene="confocal", sensor=SensorPose(position_m=(0.36, 0.0, 0.09))))
+
+
+@pytest.mark.parametrize("setup_toml, says", [
+    ("[base]\nxy_mm = [1900, 0]\n", "from the arm's shoulder, beyond the"),
+    ("[setup]\nscene = \"confocal\"\n[base]\nxy_mm = [380, 80]\n", "mm inside stage_6"),
+    ("[background]\nfield_mT = [1e300, 0, 0]\n", "background.field_mT.0: input should be less than or equal to 100"),
+    ("[sensor]\nrpy_deg = [1e20, 0, 0]\n", "sensor.rpy_deg.0: input should be less than or equal to 360"),
+    ("[sensor]\nposition_mm = [0, 0, 50]\n", "inside base_link"),
+])
+def test_nonsense_setups_are_refused_with_one_line(tmp_path, setup_toml, says):
+    """What an adversarial run found accepted: a base 1.9 m away or inside the microscope, a background of 1e300 T,
+    sensor angles of 1e20 deg, a sensor inside the robot's base."""
+    from twin.bench.setup_file import SetupOptions, build_setup
+    from twin.core.errors import ConfigError
+
+    path = tmp_path / "setup.toml"
+    path.write_text(setup_toml)
+    with pytest.raises(ConfigError, match=re.escape(says)):
+        Twin(build_setup(SetupOptions(setup_file=str(path)))[0])
+
+
+def test_a_background_or_sensor_angle_beyond_any_lab_is_refused_from_python_too():
+    from twin.bench.setup import SensorPose
+    from twin.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="at most 100 mT"):
+        Setup(background_T=(1e300, 0.0, 0.0))
+    with pytest.raises(ConfigError, match=r"within \[-360, 360\]"):
+        SensorPose(rpy_rad=(1e20, 0.0, 0.0))

@@ -19,6 +19,7 @@ from twin.bench.ned2 import ROBOT_BODIES
 from twin.core.errors import ConfigError
 from twin.core.rotations import rpy_to_matrix
 
+MAX_BACKGROUND_T = 0.1  # per component, as the command line's --background-mT
 DEFAULT_SENSOR_POSITION_M = (0.38, 0.08, 0.10)  # the whole 5 mT octant is reachable from here
 DEFAULT_MARGIN_M = 0.005
 
@@ -44,6 +45,9 @@ class SensorPose:
         if len(values) != len(position) + 3 or len(position) not in (0, 3) or not all(math.isfinite(v) for v in values):
             raise ConfigError(f"sensor pose needs 3 finite coordinates and 3 finite angles, got "
                               f"position {self.position_m}, rpy {self.rpy_rad}")
+        if max(abs(a) for a in self.rpy_rad) > 2 * math.pi + 1e-9:
+            raise ConfigError(f"sensor angles {[round(math.degrees(a), 1) for a in self.rpy_rad]} deg: each within "
+                              f"[-360, 360] deg")
         if position and position[2] <= 0:
             raise ConfigError(f"sensor z must be above the table (z > 0 m), got {self.position_m[2]} m")
         if position and max(abs(v) for v in position) > 5.0:
@@ -189,3 +193,7 @@ class Setup:
             raise ConfigError(f"collision margin must be between 0 and 50 mm, got {self.margin_m * 1e3} mm")
         if len(self.background_T) != 3 or not all(math.isfinite(b) for b in self.background_T):
             raise ConfigError(f"background field needs 3 finite components, got {self.background_T}")
+        if max(abs(b) for b in self.background_T) > MAX_BACKGROUND_T:
+            raise ConfigError(f"a background field of {max(abs(b) for b in self.background_T) * 1e3:.3g} mT: at most "
+                              f"{MAX_BACKGROUND_T * 1e3:g} mT per component (the Earth's is 0.05 mT; a lab magnet "
+                              f"nearby, a few mT)")

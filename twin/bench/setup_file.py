@@ -33,8 +33,10 @@ from twin.bench.setup import DEFAULT_MARGIN_M, BasePose, SensorPose, Setup
 from twin.core.errors import ConfigError
 from twin.core.textfiles import read_toml
 
-Vec2 = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
-Vec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+# The command line's own ranges (magtwin.cli.options.add_setup_options): a file may not say what an option may not.
+Millimetres = Annotated[FiniteFloat, Field(ge=-2000, le=2000)]
+Degrees = Annotated[FiniteFloat, Field(ge=-360, le=360)]
+MilliTesla = Annotated[FiniteFloat, Field(ge=-100, le=100)]
 
 
 class _Strict(BaseModel):
@@ -48,17 +50,17 @@ class _SetupSection(_Strict):
 
 
 class _BaseSection(_Strict):
-    xy_mm: Vec2 = [0.0, 0.0]
+    xy_mm: Annotated[list[Millimetres], Field(min_length=2, max_length=2)] = [0.0, 0.0]
     yaw_deg: FiniteFloat = Field(0.0, ge=-180, le=180)
 
 
 class _SensorSection(_Strict):
-    position_mm: Vec3 | None = None
-    rpy_deg: Vec3 = [0.0, 0.0, 0.0]
+    position_mm: Annotated[list[Millimetres], Field(min_length=3, max_length=3)] | None = None
+    rpy_deg: Annotated[list[Degrees], Field(min_length=3, max_length=3)] = [0.0, 0.0, 0.0]
 
 
 class _BackgroundSection(_Strict):
-    field_mT: Vec3 = [0.0, 0.0, 0.0]
+    field_mT: Annotated[list[MilliTesla], Field(min_length=3, max_length=3)] = [0.0, 0.0, 0.0]
 
 
 class _ToolSection(_Strict):

@@ -48,3 +48,17 @@ def geoms_containing(model, data, geoms, point, depth: float = 1e-3) -> list[str
         if inside:
             out.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or f"geom {g}")
     return out
+
+
+def deepest_overlap(model, data, geoms_a, geoms_b, tolerance_m: float = 2e-3) -> tuple[float, str, str] | None:
+    """The deepest interpenetration between any geom of ``geoms_a`` and any of ``geoms_b`` (both fixed in the
+    world), as (depth m, name a, name b), when deeper than ``tolerance_m``; else None. The robot's base seats
+    0.5 mm into the table by its URDF's own numbers, hence the tolerance."""
+    fromto = np.zeros(6)
+    worst = None
+    for a in geoms_a:
+        for b in geoms_b:
+            distance = mujoco.mj_geomDistance(model, data, a, b, tolerance_m, fromto)
+            if distance < -tolerance_m and (worst is None or -distance > worst[0]):
+                worst = (-distance, model.geom(a).name, model.geom(b).name)
+    return worst

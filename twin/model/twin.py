@@ -113,15 +113,48 @@ class Twin:
         # world <- base_link (the setup's base pose, or the scene file's): sampling patterns turn with the robot
         self.base_rot = self.data.xmat[self.model.body("base_link").id].reshape(3, 3).copy()
         self._check_sensor_is_free()
+        self._check_base_is_clear()
+        self._check_sensor_in_reach()
+
+    @property
+    def _base_geoms(self) -> list[int]:
+        m = self.model
+        return [g for g in self.assembly.robot_geoms if m.body_dofnum[m.geom_bodyid[g]] == 0
+                and m.body_parentid[m.geom_bodyid[g]] == 0]
+
+    def _check_base_is_clear(self) -> None:
+        """ConfigError when the robot's base stands inside an object of the scene (a base pose put inside the
+        microscope): every plan would be empty, and a real arm could not stand there."""
+        from twin.model.scene_checks import deepest_overlap
+
+        overlap = deepest_overlap(self.model, self.data, self._base_geoms, self.assembly.scene_geoms)
+        if overlap:
+            depth, base, obstacle = overlap
+            raise ConfigError(f"the robot's base ({base}) is {depth * 1e3:.1f} mm inside {obstacle}: place the base "
+                              f"([base] xy_mm, yaw_deg) where it stands clear of the scene")
+
+    def _check_sensor_in_reach(self) -> None:
+        """ConfigError when the sensor is further from the shoulder than the magnet can reach plus the furthest
+        working distance (MAX_DISTANCE_M): no field could ever be designed there."""
+        from twin.bench.ned2 import WRIST_REACH_M
+        from twin.field.targets import MAX_DISTANCE_M
+
+        wrist = self.data.xanchor[self.model.joint("joint_5").id]
+        magnet = self.data.site_xpos[self.assembly.magnet_site]
+        limit = WRIST_REACH_M + float(np.linalg.norm(magnet - wrist)) + MAX_DISTANCE_M
+        far = float(np.linalg.norm(self.sensor_pos - self.shoulder_pos))
+        if far > limit:
+            raise ConfigError(f"the sensor is {far * 1e3:.0f} mm from the arm's shoulder, beyond the {limit * 1e3:.0f} "
+                              f"mm where any field could come from (the magnet's reach plus "
+                              f"{MAX_DISTANCE_M * 1e3:.0f} mm): move the sensor (--sensor-mm) or the base")
 
     def _check_sensor_is_free(self) -> None:
         """ConfigError when the sensor point is inside an obstacle of the scene (a typo in --sensor-mm, or a
         scene whose sample point is off): no field there can be reached, and every pose would be 'colliding'."""
         from twin.model.scene_checks import geoms_containing
 
-        static = [g for g in self.assembly.robot_geoms if self.model.body_dofnum[self.model.geom_bodyid[g]] == 0
-                  and self.model.body_parentid[self.model.geom_bodyid[g]] == 0]  # the robot's base
-        inside = geoms_containing(self.model, self.data, [*self.assembly.scene_geoms, *static], self.sensor_pos)
+        inside = geoms_containing(self.model, self.data, [*self.assembly.scene_geoms, *self._base_geoms],
+                                  self.sensor_pos)
         if inside:
             where = ", ".join(f"{v * 1e3:.1f}" for v in self.sensor_pos)
             raise ConfigError(f"the sensor at ({where}) mm is inside {inside[0]} (an obstacle or the robot's base): move it (--sensor-mm) "

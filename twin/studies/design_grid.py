@@ -9,7 +9,7 @@ from twin.core.parallel import map_ordered
 from twin.design import Design, FieldDesigner, choose
 from twin.field.targets import direction, solid_angles
 from twin.planning.sequence import Stop
-from twin.studies.scan import meander
+from twin.studies.scan import check_grid_size, meander
 
 COVERAGE_S = 0.95
 COVERAGE_ANGLE_DEG = 1.0
@@ -144,6 +144,7 @@ def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, m
     for m in methods:
         if m not in ORDER:
             raise ValueError(f"a design grid runs the methods {', '.join(ORDER)}, not {m!r}")
+    check_grid_size(len(alpha_y) * len(alpha_z), "alpha_y x alpha_z grid")  # before any work on it
     order = meander(alpha_y, alpha_z)
     targets = [field_T * direction(float(alpha_y[iy]), float(alpha_z[iz])) for iy, iz in order]
     found = map_ordered(twin.setup, _designer, _candidates, [(designer.validate_target(B), tuple(methods))

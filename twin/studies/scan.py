@@ -268,6 +268,7 @@ def run_scan(twin: Twin, *, field_T: float | None = None, distance_m: float | No
     twin.setup.tool.require_axial("the octant scan")
     r = _scan_distance(twin, field_T, distance_m)
     ik = ik or PoseIK(twin)
+    check_grid_size(len(alpha_y) * len(alpha_z), "alpha_y x alpha_z grid")  # before any work on it
     order = meander(alpha_y, alpha_z)
     targets = [PoseTarget(twin.sensor_pos, float(alpha_y[iy]), float(alpha_z[iz]), r) for iy, iz in order]
     found = map_ordered(twin.setup, PoseIK.for_setup, _pose_candidates,
