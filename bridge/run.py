@@ -24,7 +24,7 @@ from bridge.robot import ConnectionLost, RobotError
 from bridge.runlog import LOG_NAME, RunLog, RunLogError, check_new_log, check_resumable, completed_waypoints
 from bridge.safety import SafetyGate
 from twin.core.errors import MagtwinError
-from twin.planning.plans import Plan, check_setup, setup_fingerprint
+from twin.planning.plans import Plan, check_fields, check_setup, setup_fingerprint
 
 __all__ = ["LOG_NAME", "RunResult", "RunStopped", "Tolerances", "execute_plan"]
 
@@ -96,6 +96,7 @@ def prepare_run(plan: Plan, twin, run_dir: Path, resume: bool, speed: float, gat
     """Everything checked before the first command: the plan's setup, the whole plan through the gate (``progress``
     is told the segments checked), and the log (new, or made for this very plan)."""
     check_setup(plan, setup_fingerprint(twin))
+    check_fields(plan, twin)
     gate.check_plan(plan, speed, progress=progress)
     digest = plan.content_sha256
     log_path = run_dir / LOG_NAME

@@ -143,15 +143,29 @@ def waypoint_records(run_dir: Path | str) -> list[dict]:
     records = read_records(path)
     if not records or records[0].get("type") != "start":
         raise RunLogError(f"{path} is not a magtwin run log")
-    return [r for r in records if r.get("type") == "waypoint" and _well_formed(r)]
+    waypoints = [(n, r) for n, r in enumerate(records, 1) if r.get("type") == "waypoint"]
+    for n, r in waypoints:
+        problem = _malformed(r)
+        if problem:
+            raise RunLogError(f"{path}: record {n} (a waypoint) {problem}: not a record magtwin wrote")
+    return [r for _, r in waypoints if "B_meas_mT" in r]  # a run without a Hall sensor has no reading
 
 
-def _well_formed(r: dict) -> bool:
-    try:
-        return (len(r["q_meas"]) == 6 and len(r["B_meas_mT"]) == 3 and len(r["B_pred_mT"]) == 3
-                and all(isinstance(v, (int, float)) for v in (*r["q_meas"], *r["B_meas_mT"], *r["B_pred_mT"])))
-    except (KeyError, TypeError):
-        return False
+def _malformed(r: dict) -> str | None:
+    """Why a waypoint record is not one ``bridge.run.stop_record`` wrote, or None."""
+    def numbers(key, n):
+        v = r.get(key)
+        return isinstance(v, list) and len(v) == n and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+
+    if not isinstance(r.get("index"), int) or isinstance(r.get("index"), bool):
+        return "has no whole-number index"
+    for key, n in (("q_meas", 6), ("B_pred_mT", 3)):
+        if not numbers(key, n):
+            return f"has {key} {str(r.get(key))[:40]}, not {n} numbers"
+    if "B_meas_mT" in r and not numbers("B_meas_mT", 3):
+        return f"has B_meas_mT {str(r.get('B_meas_mT'))[:40]}, not 3 numbers"
+    return None
 
 
 def is_hall_csv(path: Path | str) -> bool:

@@ -86,12 +86,14 @@ class _Meta(_Strict):
     @classmethod
     def _ours(cls, v):
         if not v.startswith("cal-") or len(v) < 8:
-            raise ValueError(f"must be the id magtwin wrote (\"cal-\" and a content hash), got {v!r}")
+            raise ValueError("must be the id magtwin wrote (\"cal-\" and a content hash)")
         return v
 
 
 Row = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
 SCALE_RANGE = (0.5, 1.5)
+MAX_HALL_OFFSET_MT = 10.0
+MAX_SENSOR_SHIFT_M = 0.025  # a sensor placed by hand is a few mm off; further, the calibration is another bench's
 GAIN_SINGULAR_RANGE = (0.5, 2.0)
 
 
@@ -118,6 +120,14 @@ class _Magnet(_Strict):
 class _Hall(_Strict):
     offset_mT: Row = (0.0, 0.0, 0.0)
     gain: tuple[Row, Row, Row] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    @field_validator("offset_mT")
+    @classmethod
+    def _within_range(cls, v):
+        if max(abs(x) for x in v) > MAX_HALL_OFFSET_MT:
+            raise ValueError(f"a Hall offset (the sensor's own and the background it sees) is at most "
+                             f"{MAX_HALL_OFFSET_MT:g} mT per axis (the TLE493D's range is 160 mT)")
+        return v
 
     @field_validator("gain")
     @classmethod
@@ -306,6 +316,7 @@ def apply_calibration(setup: Setup, cal: CalFile) -> Setup:
         applied, the Hall offset as background and the gain for the bridge.
     """
     sensor = SensorPose(position_m=tuple(cal.sensor.position_m), rpy_rad=tuple(np.radians(cal.sensor.rpy_deg)))
+    _check_same_bench(setup, sensor, cal)
     tool = setup.tool
     magnet = replace(tool.magnet, polarization_T=tool.magnet.polarization_T * cal.magnet.polarization_scale, grade=None)
     background = sensor.rotation @ (np.array(cal.hall.offset_mT) * 1e-3)
@@ -313,6 +324,29 @@ def apply_calibration(setup: Setup, cal: CalFile) -> Setup:
     return replace(setup, sensor=sensor, tool=replace(tool, magnet=magnet, seat=_seat(cal)), arm=_arm(cal),
                    background_T=tuple(background), calibration=cal.calibration.id,
                    hall_gain=None if np.allclose(gain, np.eye(3)) else gain)
+
+
+def _check_same_bench(setup: Setup, sensor: SensorPose, cal: CalFile) -> None:
+    """DataError when the calibration puts the sensor further than MAX_SENSOR_SHIFT_M from where the setup has it
+    (when the setup names a position): a calibration of another bench, or a file edited by hand."""
+    nominal = setup.sensor.position_m if setup.sensor is not None else None
+    if nominal is None:  # the scene's own sensor site
+        nominal = _scene_sensor_position(setup)
+    shift = float(np.linalg.norm(np.subtract(sensor.position_m, nominal)))
+    if shift > MAX_SENSOR_SHIFT_M:
+        raise DataError(f"calibration {cal.calibration.id} puts the sensor {shift * 1e3:.0f} mm from where the setup "
+                        f"has it (at most {MAX_SENSOR_SHIFT_M * 1e3:g} mm): was it made for another bench?")
+
+
+def _scene_sensor_position(setup: Setup) -> np.ndarray:
+    import mujoco
+
+    from twin.model.assembly import build_model
+
+    assembly = build_model(setup)
+    data = mujoco.MjData(assembly.model)
+    mujoco.mj_kinematics(assembly.model, data)
+    return data.site_xpos[assembly.sensor_site].copy()
 
 
 def _seat(cal: CalFile) -> MagnetSeat:

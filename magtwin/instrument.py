@@ -22,7 +22,9 @@ Examples
 from __future__ import annotations
 
 import math
+import os
 import threading
+import uuid
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -195,7 +197,12 @@ class VectorMagnet:
         self.robot, self.hall = _connect(robot, client, hall, self.twin)
         self._owns_robot, self._owns_hall = isinstance(robot, str), isinstance(hall, (str, Path))
         self._q = self.robot.joints()
-        self.log = _open_log(log_dir, self.twin, self.robot.name, calibration)
+        try:
+            self.log = _open_log(log_dir, self.twin, self.robot.name, calibration)
+        except OSError as err:  # an unwritable or impossible folder: one line, and nothing left connected
+            self._close_links()
+            raise ConfigError(f"log_dir {log_dir}: the session log cannot be written there "
+                              f"({err.strerror or err}); give a folder you can write") from None
 
     # --- frames ---------------------------------------------------------------------------------------------
     def set_nv_axis(self, axis=None, *, alpha_y_deg: float | None = None, alpha_z_deg: float | None = None,
@@ -311,6 +318,9 @@ class VectorMagnet:
             self._worker.join()
         self.log.append({"type": "close", "requests": self._requests})
         self.log.close()
+        self._close_links()
+
+    def _close_links(self) -> None:
         for part, owned in ((self.hall, self._owns_hall), (self.robot, self._owns_robot)):
             if part is not None and owned:  # a link the caller connected stays the caller's to close
                 part.close()
@@ -490,7 +500,8 @@ def _connect(robot, client, hall, twin):
 
 def _open_log(log_dir, twin, robot_name: str, calibration):
     if log_dir is None:
-        log_dir = magtwin_home() / "sessions" / f"{time.strftime('%Y%m%d-%H%M%S')}-{threading.get_native_id()}"
+        # time, process and a random part: two instruments opened in one second (or one thread) never share a log
+        log_dir = magtwin_home() / "sessions" / f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     path = Path(log_dir) / LOG_NAME
     check_new_log(path)
     log = RunLog(path)

@@ -158,6 +158,9 @@ class RobotVectorMagnet(Instrument):
         self._refresh_caches()
 
     def close(self) -> None:
+        """Close the vector magnet and free the instrument's name. Unlike QCoDeS's own ``close`` the parameters
+        stay: using one afterwards raises the vector magnet's one-line error ("closed"), not an AttributeError
+        from a stripped instance. Closing twice is harmless."""
         if getattr(self, "magnet", None) is not None:
             self.magnet.close()
-        super().close()
+        self.remove_instance(self)

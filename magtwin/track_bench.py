@@ -81,6 +81,14 @@ class TrackBench:
     setup_file: str = ""  # a setup .toml (e.g. magtwin place's best_setup.toml): base pose and magnet; scene wins
     calibration: str = ""  # a cal.toml applied to the twin the tracker designs with
 
+    def __post_init__(self) -> None:
+        if self.odmr_s > self.duration_s:
+            raise ConfigError(f"--odmr-s {self.odmr_s:g} is longer than --duration-s {self.duration_s:g}: not one "
+                              f"ODMR measurement fits in the run")
+        lo, hi = self.field_range_T
+        if lo > hi:
+            raise ConfigError(f"--field-range-mT {lo * 1e3:g} {hi * 1e3:g}: give LO <= HI")
+
     def setup(self):
         """The bench's Setup: the setup file's with ``scene`` over it (or the scene alone), calibrated when a
         calibration is given."""
@@ -235,7 +243,10 @@ def track_job(bench: TrackBench, out, rerun=None, resume: bool = False, progress
     line = (f"{summary['n_steps']} steps over {bench.duration_s:g} s: field to NV axis mean {summary['mean_angle_deg']:.2f}"
             f" / p95 {summary['p95_angle_deg']:.2f} deg (hold {summary['hold_mean_angle_deg']:.2f}, re-fit "
             f"{summary['refit_mean_angle_deg']:.2f}); true axis within 2 sigma {100 * summary['cone_coverage_2sigma']:.0f} %")
-    return JobResult(summary, line, out)
+    notes = [f"resumed after {summary['resumed_steps']} logged steps: a continuation of the same NV path, not the "
+             f"uninterrupted run bit for bit (the filter's particles, the ODMR noise stream and the arm restart; "
+             f"docs/nv.md section 7)"] if summary["resumed_steps"] else []
+    return JobResult(summary, line, out, notes=notes)
 
 
 def _header(bench: TrackBench) -> dict:

@@ -25,6 +25,18 @@ def _free_ports(n):
     return ports
 
 
+@pytest.mark.parametrize("option", ["--state-port", "--rosbridge-port"])
+def test_emulator_side_port_in_use_is_one_line_without_a_traceback(option):
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        free = dict(zip(("--port", "--state-port", "--rosbridge-port"), _free_ports(3)))
+        free[option] = port
+        p = subprocess.run([*MAGTWIN, "emulate", "ned2", *[str(x) for kv in free.items() for x in kv]],
+                           capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and f"127.0.0.1:{port}" in p.stderr and option in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+
+
 def test_emulator_port_in_use_is_one_clear_line():
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))

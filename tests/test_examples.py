@@ -74,3 +74,38 @@ def test_documented_python_block_runs(path, index, tmp_path):
     script.write_text(block)
     out = _run([sys.executable, str(script)], tmp_path / "work", tmp_path / "home")
     assert out.returncode == 0, f"{path.name} block {index}:\n{block}\n{out.stderr[-2000:]}"
+
+
+LONG_COMMANDS = [
+    ["design", "--sphere", "octant", "--step-deg", "45", "--field-mT", "5", "--out", "design"],
+    ["scan", "--step-deg", "45", "--out", "scan"],
+    ["track", "--scene", "free", "--diffusion-deg2-per-s", "0.1", "--duration-s", "6", "--out", "track"],
+    ["calibrate", "plan", "--out", "calibration_plan.json"],
+    ["place", "--region", "100", "250", "-50", "50", "--step-deg", "45", "--grid-mm", "150", "--workers", "1",
+     "--fields-mT", "10", "--out", "place"],
+]
+
+
+def _listing(folder: Path) -> set:
+    return {(str(p.relative_to(folder)), p.stat().st_mtime_ns) for p in folder.rglob("*")} if folder.is_dir() else set()
+
+
+@pytest.mark.slow
+def test_the_long_commands_write_only_where_they_are_told(tmp_path):
+    """With $HOME, $MAGTWIN_HOME, the XDG folders and the temp folder pointed into the test's folder, the long
+    commands (their caches, logs and libraries' droppings included) leave the suite's home and temp untouched."""
+    watched = [Path(tempfile.gettempdir()), Path(os.environ["HOME"])]
+    before = [_listing(folder) for folder in watched]
+    work, home = tmp_path / "work", tmp_path / "home"
+    work.mkdir()
+    env = {**os.environ, "MAGTWIN_HOME": str(tmp_path / "magtwin_home"), "TMPDIR": str(tmp_path / "temp"),
+           "HOME": str(home), "XDG_CONFIG_HOME": str(home / ".config"), "XDG_CACHE_HOME": str(home / ".cache"),
+           "XDG_DATA_HOME": str(home / ".local" / "share"), "XDG_STATE_HOME": str(home / ".local" / "state")}
+    (tmp_path / "temp").mkdir()
+    for command in LONG_COMMANDS:
+        done = subprocess.run([sys.executable, "-m", "magtwin", *command, "--quiet"], cwd=work, env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, (command, done.stderr[-1000:])
+    for folder, listing in zip(watched, before):
+        assert _listing(folder) == listing, f"{folder}: {sorted(_listing(folder) ^ listing)[:5]}"
+    assert {p.name for p in work.iterdir()} == {"design", "scan", "track", "calibration_plan.json", "place"}

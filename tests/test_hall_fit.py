@@ -1,5 +1,6 @@
 """Hall calibration of the twin on synthetic data with known setup errors."""
 import json
+import re
 import subprocess
 import sys
 
@@ -193,3 +194,18 @@ def test_copies_of_one_pose_write_no_sensor_calibration(twin, tmp_path):
     assert not (tmp_path / "sensor.toml").exists()
     bench = calibrate_fit(twin.setup, data, out=tmp_path / "bench.toml").summary
     assert set(bench["identified"]) <= {"offset_x_T", "offset_y_T", "offset_z_T"}
+
+
+@pytest.mark.parametrize("edit, says", [
+    (("id = ", 'id = ""'), 'calibration.id: must be the id magtwin wrote ("cal-" and a content hash)'),
+    (("offset_mT = ", "offset_mT = [1e9, 0, 0]"), "hall.offset_mT: a Hall offset"),
+    (("position_m = ", "position_m = [0.5, 0.2, 0.3]"), "from where the setup has it (at most 25 mm)"),
+])
+def test_a_calibration_with_absurd_values_is_refused_in_one_line(bench, tmp_path, edit, says):
+    nominal, truth, Q, b = bench
+    path = write_calibration(tmp_path / "cal.toml", nominal, fit_hall(nominal, Q, b), source="synthetic")
+    key, replacement = edit
+    lines = [replacement if line.startswith(key) else line for line in path.read_text().splitlines()]
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=re.escape(says)):
+        apply_calibration(nominal.setup, load_calibration(path))

@@ -125,6 +125,19 @@ def test_a_closed_instrument_says_so_and_closes_once(tmp_path):
             call()
 
 
+def test_a_log_folder_that_cannot_be_written_is_one_line_and_two_instruments_never_share_a_log(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("mine")
+    with pytest.raises(magtwin.ConfigError, match="the session log cannot be written there"):
+        magtwin.VectorMagnet(robot="sim", scene="free", log_dir=blocker / "log")
+    assert blocker.read_text() == "mine"
+    first = magtwin.VectorMagnet(robot="sim", scene="free")  # default logs under $MAGTWIN_HOME/sessions
+    second = magtwin.VectorMagnet(robot="sim", scene="free")  # in the same second and thread
+    assert first.log.path != second.log.path
+    first.close()
+    second.close()
+
+
 def test_the_session_log_is_a_run_log(magnet, tmp_path):
     """``magtwin runlog csv`` reads a session like a run: the Hall data of every reached field."""
     import subprocess

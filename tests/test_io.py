@@ -125,6 +125,17 @@ def test_a_byte_order_mark_is_text_and_a_repeated_column_is_refused(tmp_path):
         read_csv_columns(twice, ["x_mm"])
 
 
+@pytest.mark.parametrize("row, fields", [("1,2,3", 3), ("1", 1), ("1,5,2", 3)])
+def test_a_csv_row_with_more_or_fewer_fields_than_the_header_is_refused(tmp_path, row, fields):
+    """An extra field used to be dropped without a word (csv's restkey), a missing one reported as 'None'."""
+    from twin.core.textfiles import read_csv_columns
+
+    path = tmp_path / "odmr.csv"
+    path.write_text(f"freq_MHz,signal\n2600,1.0\n{row}\n2601,0.9\n")
+    with pytest.raises(ConfigError, match=f"line 3 has {fields} fields, the header names 2"):
+        read_csv_columns(path, ["freq_MHz", "signal"])
+
+
 def test_a_killed_runs_hidden_leftovers_are_cleared_by_the_next_run(tmp_path):
     """What a kill leaves beside DIR (its hidden .partial and .old folders) goes on the next run into DIR, but
     only when the process that made them is gone: a running one may still be writing its own."""

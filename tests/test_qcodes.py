@@ -29,6 +29,23 @@ def _driver(instruments, name, tmp_path, **kw):
     return rvm
 
 
+def test_a_closed_driver_refuses_with_the_projects_error_and_frees_its_name(tmp_path):
+    """QCoDeS's own close strips the instance (an AttributeError on the next use); ours keeps the parameters and
+    the vector magnet refuses in one line."""
+    from magtwin import ConfigError
+    from magtwin.qcodes import RobotVectorMagnet
+
+    rvm = RobotVectorMagnet("closing", robot="sim", hall="sim", log_dir=tmp_path / "a")
+    rvm.close()
+    rvm.close()
+    with pytest.raises(ConfigError, match="this instrument is closed"):
+        rvm.theta(10)
+    with pytest.raises(ConfigError, match="this instrument is closed"):
+        rvm.joints()
+    again = RobotVectorMagnet("closing", robot="sim", hall="sim", log_dir=tmp_path / "b")
+    again.close()
+
+
 def test_parameters_follow_the_ami430_3d_conventions(instruments, tmp_path):
     rvm = _driver(instruments, "rvm_params", tmp_path, robot="sim")
     rvm.spherical([5e-3, 90.0, 0.0])  # r, theta from +z, phi from +x: the field along +x

@@ -230,3 +230,26 @@ def test_the_whole_plan_is_checked_once_before_connecting_and_reports_progress(p
     result = bridge_jobs.run(None, plan20.save(tmp_path / "plan.json"), robot="sim", hall="sim", out=tmp_path / "run")
     assert result.summary["completed"] == plan20.n_targets and len(calls) == 1
     assert reports and reports[-1] == (len(plan20.segments), len(plan20.segments))
+
+
+@pytest.mark.parametrize("edit, says", [
+    ("B_pred_mT", "its predicted field is"), ("target", "its target is"),
+])
+def test_a_plan_redigested_after_its_fields_were_edited_is_refused_before_any_command(twin, plan3, tmp_path,
+                                                                                      command_log, edit, says):
+    """The digest proves integrity, not sanity: a plan whose field targets or predictions were edited and its
+    digest recomputed (as magtwin would) is checked against the twin and refused before the arm moves."""
+    from dataclasses import replace as dc_replace
+
+    w = plan3.waypoints[2]
+    if edit == "B_pred_mT":
+        w = dc_replace(w, B_pred_T=w.B_pred_T * 1.5)
+    else:
+        w = dc_replace(w, target={**w.target, "B_target_mT": (np.array(w.target["B_target_mT"]) * 4).tolist()})
+    forged = dc_replace(plan3, waypoints=[*plan3.waypoints[:2], w, *plan3.waypoints[3:]], source_sha256=None)
+    plan = Plan.load(forged.save(tmp_path / "forged.json"))  # a fresh, matching digest
+    robot = SimRobot()
+    log = command_log(robot)
+    with pytest.raises(MagtwinError, match=f"waypoint 2 .*{says}"):
+        execute_plan(plan, twin, robot, SimHall(twin, robot), tmp_path / "run")
+    assert log.sent == []

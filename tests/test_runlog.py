@@ -1,5 +1,6 @@
 """Run logs: append-only JSON Lines that survive a crash mid-write and never hold a NaN."""
 import json
+import re
 
 import pytest
 
@@ -43,3 +44,18 @@ def test_garbage_at_the_end_ends_the_records_and_inside_is_reported(tmp_path):
         path.write_bytes(b'{"type": "start"}\n' + inside + b'{"type": "done"}\n')
         with pytest.raises(RunLogError, match="line 2 of 3 is not a run-log record"):
             read_records(path)
+
+
+@pytest.mark.parametrize("record, says", [
+    ('{"type":"waypoint","index":"a","q_meas":[0,0,0,0,0,0],"B_pred_mT":[1,2,3]}', "has no whole-number index"),
+    ('{"type":"waypoint","index":1}', "has q_meas None, not 6 numbers"),
+    ('{"type":"waypoint","index":1,"q_meas":["0",0,0,0,0,0],"B_pred_mT":[1,2,3]}', "has q_meas ['0', 0"),
+    ('{"type":"waypoint","index":1,"q_meas":[0,0,0,0,0,0],"B_pred_mT":[1,2,3],"B_meas_mT":"x"}', "has B_meas_mT x, not 3"),
+])
+def test_waypoint_records_with_missing_keys_or_strings_are_named_not_dropped(tmp_path, record, says):
+    """runlog summary/csv used to skip such records, reporting 'no waypoint in the log'."""
+    from bridge.runlog import RunLogError, waypoint_records
+
+    (tmp_path / "run.jsonl").write_text('{"type":"start"}\n' + record + "\n")
+    with pytest.raises(RunLogError, match=f"record 2 \\(a waypoint\\) {re.escape(says)}"):
+        waypoint_records(tmp_path)

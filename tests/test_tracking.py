@@ -158,10 +158,16 @@ def test_track_takes_a_setup_file_and_ties_its_log_to_it(tmp_path):
     assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
 
 
-def test_track_refuses_bad_numbers_in_one_line(tmp_path):
-    r = subprocess.run([*MAGTWIN, "track", "--diffusion-deg2-per-s", "-1", "--duration-s", "10", "--out",
-                        str(tmp_path / "t")], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+@pytest.mark.parametrize("extra, says", [
+    (["--diffusion-deg2-per-s", "-1"], "--diffusion-deg2-per-s"),
+    (["--diffusion-deg2-per-s", "0.1", "--odmr-s", "20"], "--odmr-s 20 is longer than --duration-s 10"),
+    (["--diffusion-deg2-per-s", "0.1", "--field-range-mT", "20", "5"], "give LO <= HI"),
+])
+def test_track_refuses_bad_numbers_in_one_line(tmp_path, extra, says):
+    r = subprocess.run([*MAGTWIN, "track", *extra, "--duration-s", "10", "--out", str(tmp_path / "t")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "t").exists()
 
 
 def _track(out, *extra):

@@ -226,6 +226,8 @@ def test_a_sweep_refuses_an_axial_magnet_and_bad_ranges():
     for bad in ((10.0, 10.0), (0.0, 400.0)):
         with pytest.raises(ConfigError, match="A0 < A1"):
             sweep(Setup(tool=_tool(BAR)), range_deg=bad)
+    with pytest.raises(ConfigError, match="--step-deg 90 is larger than the range 0..20 deg"):
+        sweep(Setup(tool=_tool(BAR)), range_deg=(0.0, 20.0), step_deg=90.0)
 
 
 def test_the_vector_magnet_sets_fields_with_a_bar_through_the_wrist_roll(rng):

@@ -45,6 +45,7 @@ def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, ti
     test commands that stall a move or raise a collision are answered (off: refused)."""
     if not (np.isfinite(time_scale) and 0 <= time_scale <= 100):
         raise ConfigError(f"--time-scale must be between 0 (as fast as possible) and 100, got {time_scale:g}")
+    _check_ports_free({"--port": port, "--state-port": state_port, "--rosbridge-port": rosbridge_port})
     twin = Twin(setup)
     recorder = _recorder(rerun, twin)  # before anything listens: a bad target is refused first
     emu = Ned2Emulator(setup, port=port, state_port=state_port, time_scale=time_scale,
@@ -77,6 +78,23 @@ def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, ti
             rosbridge.stop()
         emu.stop()
     return JobResult({"stopped": True}, "Ned2 emulator stopped")
+
+
+def _check_ports_free(ports: dict) -> None:
+    """ConfigError in one line naming the first option whose loopback port is taken (0: none or any), before
+    any server starts: a server thread that fails to bind prints its own traceback."""
+    import socket
+
+    for option, port in ports.items():
+        if not port:
+            continue
+        with socket.socket() as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the servers themselves bind
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError as err:
+                raise ConfigError(f"cannot listen on 127.0.0.1:{port} ({err.strerror}): choose a free {option}"
+                                  + (" (0 for none)" if option == "--rosbridge-port" else "")) from None
 
 
 def emulate_hall(setup, *, robot_state="127.0.0.1:40011", link=None) -> JobResult:

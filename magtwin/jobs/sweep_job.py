@@ -35,6 +35,9 @@ def sweep_angles(range_deg, step_deg: float) -> np.ndarray:
         raise ConfigError(f"--range-deg needs A0 < A1 at most 360 deg apart, got {a0:g} {a1:g}")
     if not (math.isfinite(step_deg) and step_deg > 0):
         raise ConfigError(f"--step-deg must be positive, got {step_deg:g}")
+    if step_deg > a1 - a0:
+        raise ConfigError(f"--step-deg {step_deg:g} is larger than the range {a0:g}..{a1:g} deg: the sweep would be "
+                          f"one field, not a sweep (a step of at most {a1 - a0:g} deg)")
     n = int(math.floor((a1 - a0) / step_deg + 1e-9)) + 1
     if n > MAX_STEPS:
         raise ConfigError(f"{n} steps; a sweep takes at most {MAX_STEPS}: a larger --step-deg")

@@ -55,9 +55,11 @@ def format_validation_error(err: ValidationError, where: str) -> str:
     kind = first["type"]
     if kind == "extra_forbidden":
         return f"{where}: unknown key {key!r}"
+    msg = first["msg"].removeprefix("Value error, ")  # pydantic's wrapper around our own validators' words
+    msg = msg[:1].lower() + msg[1:]  # only the first letter: units (mT) and names (TLE493D) keep their case
     if kind == "literal_error":
-        return f"{where}: {key}: {first['msg'].lower()}, got {first.get('input')!r}"
-    return f"{where}: {key}: {first['msg'].lower()} (got {first.get('input')!r})"
+        return f"{where}: {key}: {msg}, got {first.get('input')!r}"
+    return f"{where}: {key}: {msg} (got {first.get('input')!r})"
 
 
 def _shape_keys(m: MagnetFile) -> dict:

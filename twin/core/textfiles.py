@@ -80,6 +80,10 @@ def read_csv_columns(path: Path | str, required: list[str], what: str = "CSV fil
         reader.fieldnames = header
         rows = []
         for row in reader:
+            if None in row or None in row.values():  # csv's restkey / restval: more or fewer fields than named
+                given = len(header) + len(row.get(None) or []) - sum(v is None for v in row.values())
+                raise error(f"{path}: line {reader.line_num} has {given} fields, the header names {len(header)}: "
+                            f"a value is missing or one too many (a decimal comma?)")
             rows.append(row)
             if len(rows) > MAX_CSV_ROWS:
                 raise error(f"{path}: more than {MAX_CSV_ROWS} rows")

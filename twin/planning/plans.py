@@ -437,3 +437,35 @@ def check_setup(plan: Plan, fingerprint: dict) -> None:
                 ours = ours[:12]
             raise PlanError(f"plan was made for another {what} ({where}: plan {theirs}, current setup {ours}); "
                             f"re-plan for this setup")
+
+
+# How far a waypoint's stored field may be from what the twin says of its joints (the file keeps mT to 1e-6, so
+# 1 nT of rounding), and its target from its prediction (a planner writes only designs within
+# twin.design.base's tolerances, 0.5 deg and 0.05 mT; the bounds below are four times those).
+PREDICTION_TOL_T = 1e-6
+TARGET_TOL_RAD = math.radians(2.0)
+TARGET_TOL_T = 0.2e-3
+
+
+def check_fields(plan: Plan, twin) -> None:
+    """PlanError naming the first waypoint whose predicted field is not the twin's at its joints, or whose target
+    is further from that prediction than any plan magtwin writes: the digest proves the file is as written, not
+    that what was written is sane (a digest can be recomputed after an edit)."""
+    if not plan.waypoints:
+        return
+    Q = np.array([w.q for w in plan.waypoints])
+    B_twin = twin.states(Q).B_sensor
+    for w, B in zip(plan.waypoints, B_twin):
+        off = float(np.max(np.abs(w.B_pred_T - B)))
+        if off > max(PREDICTION_TOL_T, 1e-3 * float(np.linalg.norm(B))):
+            raise PlanError(f"waypoint {w.index} ({w.label}): its predicted field is {off * 1e3:.4f} mT from the "
+                            f"twin's at its joints: the plan was edited, or made with another model; re-plan")
+        target = w.B_target_T
+        if target is None:
+            continue
+        angle = math.acos(float(np.clip(target @ B / max(np.linalg.norm(target) * np.linalg.norm(B), 1e-30), -1, 1)))
+        if angle > TARGET_TOL_RAD or abs(np.linalg.norm(target) - np.linalg.norm(B)) > TARGET_TOL_T:
+            raise PlanError(f"waypoint {w.index} ({w.label}): its target is {math.degrees(angle):.2f} deg and "
+                            f"{abs(np.linalg.norm(target) - np.linalg.norm(B)) * 1e3:.3f} mT from the field its "
+                            f"joints give (a plan keeps them within {math.degrees(TARGET_TOL_RAD):g} deg and "
+                            f"{TARGET_TOL_T * 1e3:g} mT): the target was edited; re-plan")
