@@ -24,8 +24,8 @@ from __future__ import annotations
 import math
 import os
 import threading
-import uuid
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
