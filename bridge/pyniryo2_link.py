@@ -34,7 +34,8 @@ class PyNiryo2Link(RobotLink):
             raise ConnectionLost(f"rosbridge at {self.host}:{self.port} did not complete the connection within "
                                  f"{CONNECT_TIMEOUT_S:g} s: is it a Ned2 (or its emulator)?") from None
         except Exception as err:  # noqa: BLE001 - roslibpy raises bare exceptions on connection failures
-            raise ConnectionLost(f"cannot reach rosbridge at {self.host}:{self.port}: {err}") from None
+            raise ConnectionLost(f"cannot reach rosbridge at {self.host}:{self.port} ({err}): is it a Ned2 (or its "
+                                 f"emulator) serving rosbridge?") from None
 
     def _arm(self):
         if self._robot is None:

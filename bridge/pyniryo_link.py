@@ -64,7 +64,7 @@ class PyNiryoLink(RobotLink):
         from pyniryo import NiryoRobot
         from pyniryo.api.exceptions import ClientNotConnectedException
 
-        robot = NiryoRobot(verbose=False)
+        robot = NiryoRobot(verbose=False, logger=_silent_logger())
         robot._NiryoRobot__port = self.port  # TCP_PORT is a fixed constant in pyniryo
         try:
             self._watchdog.call(robot.connect, self.host, timeout_s=self.connect_timeout_s)
@@ -119,6 +119,17 @@ class PyNiryoLink(RobotLink):
         robot, self._robot = self._robot, None
         _close_quietly(robot)
         self._watchdog.close()
+
+
+def _silent_logger():
+    """pyniryo logs a failed read on stderr ("[Errno 104] Connection reset by peer") before raising; the link turns
+    every failure into its own one line, so the client's logger says nothing."""
+    import logging
+
+    logger = logging.getLogger("magtwin.bridge.pyniryo")
+    logger.propagate = False
+    logger.handlers[:] = [logging.NullHandler()]
+    return logger
 
 
 def _close_quietly(robot) -> None:

@@ -120,8 +120,7 @@ def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: 
     Parameters
     ----------
     plan : Plan
-        The plan; refused before anything is sent (raising, no log written) when it fails validation against the
-        twin and the gate.
+        The plan; refused before anything is sent (no log written) when the twin or the gate refuse it.
     twin : Twin
         The (calibrated) twin the plan was made for.
     robot : RobotLink
@@ -139,11 +138,9 @@ def execute_plan(plan: Plan, twin, robot, hall, run_dir: Path | str, *, resume: 
     gate : SafetyGate, optional
         The gate (default: a new one).
     on_waypoint : callable, optional
-        Called at each waypoint reached with its log record (``stop_record``'s keys) and the number of
-        waypoints in the plan: what a live view shows.
+        Called at each waypoint reached with its log record and the plan's number of waypoints (a live view).
     prepared : PreparedRun, optional
-        ``prepare_run``'s result for this very plan, run folder and resume flag, when the caller checked before
-        connecting: not checked twice (a plan of 10 000 waypoints takes seconds to check).
+        ``prepare_run``'s result for this plan, folder and resume flag, when the caller checked before connecting.
 
     Returns
     -------

@@ -86,8 +86,13 @@ def test_a_negative_number_in_scientific_notation_is_a_number():
     (("field", "--joints", "-1e-5", "0", "0", "0", "0", "-1e3"), "joint_6 = -1000.00 deg is outside its range"),
     (("info", "--scene", "nowhere"), "unknown scene 'nowhere'; built-in scenes: confocal, cryostat, free"),
     (("info", "--tool", "/nonexistent.toml"), "file not found"),
+    (("info", "--hole", "none", "--hole-diameter-mm", "5"), "a hole diameter is given for a magnet without a hole"),
+    (("info", "--tool", "EMPTY"), "holds no table: a tool file has [magnet]"),
+    (("info", "--setup", "EMPTY"), "holds no table: a setup file has"),
 ])
-def test_bad_input_gives_one_clear_line(args, says):
+def test_bad_input_gives_one_clear_line(args, says, tmp_path):
+    (tmp_path / "empty.toml").write_text("")
+    args = [str(tmp_path / "empty.toml") if a == "EMPTY" else a for a in args]
     p = run(*args)
     assert p.returncode == 2
     assert p.stdout == ""

@@ -66,10 +66,11 @@ def test_a_base_on_the_breadboard_is_refused_by_name_and_the_table_carries_it():
     table = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_GEOM, "table")
     assert scene_top_z(twin.model, twin.data, table) == pytest.approx(0.0, abs=1e-9)
     assert base_overlap(twin) is None
-    assert base_overlap(Twin(Setup(scene="confocal", base=BasePose((0.45, 0.0), math.pi)))) == "breadboard_0"
-    score = evaluate_setup(SetupTask(Setup(scene="confocal", base=BasePose((0.45, 0.0), math.pi)), "default",
-                                     (5e-3,), *_grid("octant", 45)))
-    assert score.refused and "breadboard_0" in score.refused and score.coverage == 0
+    inside = Setup(scene="confocal", base=BasePose((0.45, 0.0), math.pi))  # in the microscope's stage
+    with pytest.raises(ConfigError, match="base_link_c0\\) is .* mm inside stage_0"):  # no twin stands there
+        Twin(inside)
+    score = evaluate_setup(SetupTask(inside, "default", (5e-3,), *_grid("octant", 45)))
+    assert score.refused and "inside stage_0" in score.refused and score.coverage == 0
 
 
 def test_miss_reasons_are_read_from_the_survey_method():
@@ -192,7 +193,8 @@ def test_place_refuses_bad_input_in_one_line(monkeypatch):
     import twin.placement.task_pool
 
     for kwargs, says in ((dict(region_mm=(0, -1, 0, 1)), "X0 < X1"), (dict(yaw_deg=(30, 10)), "A0 <= A1"),
-                         (dict(dask="scheduler:8786"), "tcp://"), (dict(fields_T=()), "1 to 8")):
+                         (dict(dask="scheduler:8786"), "tcp://"), (dict(dask="inproc://x"), "tcp://"),
+                         (dict(fields_T=()), "1 to 8")):
         with pytest.raises(ConfigError, match=says):
             place(Setup(scene="free"), **{**SMALL, **kwargs})
     monkeypatch.setattr(twin.placement.task_pool, "DASK_CONNECT_TIMEOUT_S", 1)

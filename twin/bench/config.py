@@ -100,6 +100,12 @@ def tool_from_file_model(f: ToolFile) -> ToolSpec:
 def parse_tool(data: dict, where: str = "tool", overrides: dict | None = None) -> ToolSpec:
     """A ToolSpec from a TOML-like dict; ``overrides`` ({"magnet": {...}}) win over ``data``."""
     merged = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for source in (data, overrides or {}):  # each source on its own: an option's hole over a file's diameter is fine
+        magnet = source.get("magnet")
+        if isinstance(magnet, dict) and magnet.get("hole") == "none" and magnet.get("hole_diameter_mm") is not None:
+            said = f"{where} has hole = \"none\"" if source is data else "--hole none"
+            raise ConfigError(f"a hole diameter is given for a magnet without a hole ({said}): drop the diameter, "
+                              f"or choose a radial or axial hole")
     for section, values in (overrides or {}).items():
         given = {k: v for k, v in values.items() if v is not None}
         if not isinstance(merged.setdefault(section, {}), dict):
@@ -128,7 +134,11 @@ def load_tool(path: Path | str | None = None, overrides: dict | None = None) -> 
         The tool; ``ConfigError`` in one line naming the bad key.
     """
     path = Path(path) if path is not None else asset("tools", "default.toml")
-    return parse_tool(read_toml(path, "tool file"), where=str(path), overrides=overrides)
+    data = read_toml(path, "tool file")
+    if not data:
+        raise ConfigError(f"tool file {path} holds no table: a tool file has [magnet] (and [holder]); "
+                          f"assets/tools/default.toml is an example")
+    return parse_tool(data, where=str(path), overrides=overrides)
 
 
 def tool_toml(tool: ToolSpec) -> str:

@@ -95,6 +95,9 @@ class SetupOptions:
 
 def read_setup_file(path: Path | str) -> SetupFile:
     data = read_toml(path, "setup file")
+    if not data:
+        raise ConfigError(f"setup file {path} holds no table: a setup file has [setup], [base], [sensor], "
+                          f"[background] or [tool] (magtwin place writes one: best_setup.toml)")
     try:
         return SetupFile.model_validate(data)
     except ValidationError as err:

@@ -23,7 +23,8 @@ from twin.core.parallel import default_workers, exit_with_parent, in_worker
 
 DASK_RETRIES = 2
 DASK_CONNECT_TIMEOUT_S = 10
-_ADDRESS = re.compile(r"^(tcp|tls|inproc|ws|wss)://[\w.\-\[\]:]+(:\d{1,5})?$")
+# inproc:// names a scheduler inside the same process: never one a command line can reach
+_ADDRESS = re.compile(r"^(tcp|tls|ws|wss)://[\w.\-\[\]:]+(:\d{1,5})?$")
 
 
 def _mark_worker() -> None:
@@ -75,7 +76,7 @@ def _client(address: str):
         raise ConfigError("--dask needs the optional extra: pip install 'magtwin[dask]'") from None
     try:
         return Client(check_dask_address(address), timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError) as err:
+    except (OSError, TimeoutError, ValueError) as err:
         raise ConfigError(f"cannot reach the Dask scheduler at {address} within {DASK_CONNECT_TIMEOUT_S} s "
                           f"({type(err).__name__})") from None
 
