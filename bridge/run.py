@@ -96,8 +96,8 @@ def prepare_run(plan: Plan, twin, run_dir: Path, resume: bool, speed: float, gat
     """Everything checked before the first command: the plan's setup, the whole plan through the gate (``progress``
     is told the segments checked), and the log (new, or made for this very plan)."""
     check_setup(plan, setup_fingerprint(twin))
+    gate.check_plan(plan, speed, progress=progress)  # first: it names joints out of range, NaNs, collisions
     check_fields(plan, twin)
-    gate.check_plan(plan, speed, progress=progress)
     digest = plan.content_sha256
     log_path = run_dir / LOG_NAME
     if not resume:

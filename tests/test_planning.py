@@ -84,3 +84,36 @@ def test_planner_process_plans_off_the_caller(rng):
         r = worker.plan(a, b, timeout_s=1.0)
     assert r.ok
     assert checker.free_mask(densify(r.path)).all()
+
+
+def test_the_least_time_order_is_never_longer_than_the_given_one_and_exact_when_small(rng):
+    """The tour's costs are the rest-to-rest move times; the given order (a scan's meander) is one of its starts,
+    so it can only get shorter; up to BRUTE_FORCE_STOPS stops it is the optimum, checked against every order."""
+    import itertools
+
+    from twin.planning.tour import least_time_order, move_seconds, tour_seconds
+
+    home = np.zeros(6)
+    for n in (7, 30):
+        Q = rng.uniform(-1.0, 1.0, (n, 6))
+        cost, start = move_seconds(Q, Q), move_seconds(home[None], Q)[0]
+        order = least_time_order(Q, home)
+        assert sorted(order) == list(range(n))
+        assert tour_seconds(order, cost, start) <= tour_seconds(list(range(n)), cost, start) + 1e-12
+        if n == 7:
+            best = min(tour_seconds(o, cost, start) for o in itertools.permutations(range(n)))
+            assert tour_seconds(order, cost, start) == pytest.approx(best)
+
+
+def test_an_octant_plan_in_tour_order_visits_the_same_targets_in_less_arm_time(tmp_path):
+    from magtwin.jobs.twin_jobs import plan
+    from twin.planning.plans import Plan
+
+    made = {}
+    for order in ("meander", "tour"):
+        plan(Setup(), out=tmp_path / f"{order}.json", targets="octant", field_T=5e-3, step_deg=30.0, order=order)
+        made[order] = Plan.load(tmp_path / f"{order}.json")
+    labels = {k: sorted(w.label for w in p.waypoints) for k, p in made.items()}
+    assert labels["tour"] == labels["meander"] and made["tour"].n_targets == 16
+    assert [w.label for w in made["tour"].waypoints] != [w.label for w in made["meander"].waypoints]
+    assert made["tour"].duration_s < made["meander"].duration_s

@@ -98,6 +98,7 @@ def _motion_commands(sub) -> None:
     p.add_argument("--step-deg", type=STEP, default=10.0, help="grid step for octant/full (default 10)")
     _planner(p)
     p.add_argument("--timeout-s", type=number(0, 60, open_lo=True), default=1.0, help="planning time per motion (default 1)")
+    _order(p)
     p.add_argument("--out", required=True, metavar="PLAN.json", help="the plan file to write")
 
     p = _command(sub, "design", cmd_design, "collision-free field design over the sphere (Fig. 3B-E and beyond)",
@@ -108,6 +109,7 @@ def _motion_commands(sub) -> None:
                    help="auto runs every method and takes, per target, the first within tolerance")
     p.add_argument("--step-deg", type=STEP, default=10.0, help="grid step in alpha_y and alpha_z (default 10)")
     _planner(p)
+    _order(p)
     add_workers(p)
     p.add_argument("--out", metavar="DIR", help="write design.csv, design.png, plan.json and summary.json here")
 
@@ -130,6 +132,12 @@ def _scene_commands(sub) -> None:
                    help="sensor (sample) position in the world frame, in --units")
     add_json(p)
     p.set_defaults(func=cmd_scene_import)
+
+
+def _order(p) -> None:
+    p.add_argument("--order", choices=["tour", "meander"], default="tour",
+                   help="tour: the targets in the least arm time (default); meander: the paper's row-by-row order "
+                        "(a targets file: its own order)")
 
 
 def _command(sub, name, func, help_text, *, json=True, rerun=False):
@@ -207,13 +215,14 @@ def cmd_plan(args) -> int:
     field_T, distance = field_and_distance(args)
     return emit(args, _jobs().plan(setup_from_args(args), out=args.out, targets=args.targets, field_T=field_T,
                                    distance_m=distance, step_deg=args.step_deg, planner=args.planner,
-                                   timeout_s=args.timeout_s, rerun=args.rerun))
+                                   timeout_s=args.timeout_s, rerun=args.rerun, order=args.order))
 
 
 def cmd_design(args) -> int:
     return emit(args, _jobs().design(setup_from_args(args), field_T=args.field_mT * 1e-3, sphere=args.sphere,
                                      method=args.method, step_deg=args.step_deg, planner=args.planner, out=args.out,
-                                     rerun=args.rerun, workers=args.workers, progress=not args.json))
+                                     rerun=args.rerun, workers=args.workers, progress=not args.json,
+                                     order=args.order))
 
 
 def cmd_export_model(args) -> int:

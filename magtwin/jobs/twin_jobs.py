@@ -303,8 +303,9 @@ def collisions(setup, *, field_T=None, distance_m=None, sphere="octant", alpha_y
 
 
 def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_deg=10.0, planner="roadmap",
-         timeout_s=1.0, rerun=None) -> JobResult:
-    """Collision-free motion through a sequence of pose targets, written as a plan file."""
+         timeout_s=1.0, rerun=None, order="tour") -> JobResult:
+    """Collision-free motion through a sequence of pose targets, written as a plan file; ``order``: ``tour``
+    (least arm time) or ``meander`` (the grid's, the paper's; a targets file's own)."""
     if planner not in PLANNERS:
         raise ConfigError(f"--planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
     if not (math.isfinite(timeout_s) and 0 < timeout_s <= 60):
@@ -327,7 +328,7 @@ def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_de
                            alpha_z=grid(z, z, 1, "alpha_z"))
             one.points[0].order = k
             scan_.points.append(one.points[0])
-    result = plan_sequence(twin, scan_, planner=planner, timeout_s=timeout_s)
+    result = plan_sequence(twin, scan_, planner=planner, timeout_s=timeout_s, order=_sequence_order(order))
     if result.n_targets == 0:  # a plan that moves to nothing is no plan: say why instead of writing it
         reasons = sorted({str(r.get("reason", r)) if isinstance(r, dict) else str(r) for r in result.skipped})
         raise ConfigError(f"no target of {len(result.skipped)} can be planned in this setup (nothing written): "
@@ -342,10 +343,17 @@ def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_de
     return JobResult(summary, line, Path(out))
 
 
+def _sequence_order(order: str) -> str:
+    """The command line's --order as ``plan_sequence``'s (meander: the stops as given)."""
+    if order not in ("tour", "meander"):
+        raise ConfigError(f"--order must be tour or meander, got {order!r}")
+    return "tour" if order == "tour" else "given"
+
+
 def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0, planner="roadmap", out=None,
-           rerun=None, workers=None, progress=False) -> JobResult:
+           rerun=None, workers=None, progress=False, order="tour") -> JobResult:
     """Collision-free field design over the sphere (Fig. 3B-E and beyond): design.csv, design.png, plan.json
-    (``progress``: a bar on stderr)."""
+    (``progress``: a bar on stderr; ``order`` of the plan's targets, as ``plan``'s)."""
     from twin.studies.figures import design_figure
 
     if method not in METHODS:
@@ -366,7 +374,7 @@ def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0
         with folder as tmp:
             write_csv(tmp / "design.csv", *design_table(result))
             design_figure(result, tmp / "design.png", title=f"{setup.scene} at {field_T * 1e3:g} mT")
-            p = plan_sequence(twin, result.stops(), planner=planner)
+            p = plan_sequence(twin, result.stops(), planner=planner, order=_sequence_order(order))
             p.save(tmp / "plan.json")
             summary["plan_waypoints"] = p.n_targets
             write_json(tmp / "summary.json", summary)

@@ -64,8 +64,25 @@ def _validated_path(checker, twin, q_from, q_to, planner: str, timeout_s: float)
     return None, reason
 
 
+ORDERS = ("given", "tour")
+
+
+def _ordered(stops: list, order: str, q_home) -> list:
+    """``given``: the stops as they are; ``tour``: those with joints in the least-time order, the others (skipped
+    anyway) after them."""
+    from twin.planning.tour import least_time_order
+
+    if order not in ORDERS:
+        raise ValueError(f"order must be one of {', '.join(ORDERS)}, got {order!r}")
+    if order == "given":
+        return list(stops)
+    reachable = [s for s in stops if s.q is not None]
+    order = least_time_order([s.q for s in reachable], q_home)
+    return [reachable[i] for i in order] + [s for s in stops if s.q is None]
+
+
 def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: float = 1.0, q_home=HOME,
-                  calibration: str | None = None, checker=None, progress=None) -> Plan:
+                  calibration: str | None = None, checker=None, progress=None, order: str = "given") -> Plan:
     """Chain collision-free motions through the stops that have joints, in order, into a plan.
 
     Parameters
@@ -86,6 +103,9 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
         The collision checker (default: the pose IK's).
     progress : callable, optional
         ``progress(done, total)``.
+    order : {"given", "tour"}
+        ``given``: the stops' order (a scan's meander, the paper's); ``tour``: reordered for the least arm time
+        from ``q_home`` (``twin.planning.tour.least_time_order``, docs/planning.md section 6).
 
     Returns
     -------
@@ -93,8 +113,7 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
         Every stop that could be reached; the others in ``skipped`` with their reason (each path also passes the
         safety gate's own dense check).
     """
-    if hasattr(stops, "points"):
-        stops = stops_from_scan(stops)
+    stops = _ordered(stops_from_scan(stops) if hasattr(stops, "points") else stops, order, q_home)
     checker = checker or PoseIK(twin).checker
     plan = Plan(setup=setup_fingerprint(twin, calibration),
                 limits={"velocity_rad_s": VELOCITY_LIMITS.tolist(), "acceleration_rad_s2": ACCELERATION_LIMITS.tolist()})

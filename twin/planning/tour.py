@@ -56,3 +56,16 @@ def _two_opt(order: list[int], cost: np.ndarray, start: np.ndarray) -> list[int]
                     order[i:j + 1] = order[i:j + 1][::-1]
                     improved = True
     return order
+
+
+def least_time_order(Q, q_start, speed: float = 1.0) -> list[int]:
+    """The order to visit configurations Q (N, 6) from ``q_start`` in the least rest-to-rest arm time: the better
+    of 2-opt from the given order and nearest neighbour plus 2-opt (exact up to BRUTE_FORCE_STOPS), so never
+    longer than the given order (a scan's meander) by these costs."""
+    Q = np.atleast_2d(np.asarray(Q, float))
+    if len(Q) < 2:
+        return list(range(len(Q)))
+    cost = move_seconds(Q, Q, speed)
+    start = move_seconds(np.asarray(q_start, float)[None], Q, speed)[0]
+    candidates = [_two_opt(list(range(len(Q))), cost, start), best_order(cost, start)]
+    return min(candidates, key=lambda o: tour_seconds(o, cost, start))
