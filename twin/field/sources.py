@@ -159,15 +159,15 @@ def cylinder_fields(cases: list[tuple]) -> list[np.ndarray]:
         block = B_local[start:start + n * k].reshape(n, k, 3)
         start += n * k
         B_magnet = sum(block[:, i] @ Rk.T for i, Rk in enumerate(sources.rotations))  # loop over k sources
-        out.append((magnet_rot * B_magnet[:, None, :]).sum(axis=2))
+        out.append(np.einsum("nij,nj->ni", magnet_rot, B_magnet))  # R B, one pass (elementwise sums are 4x slower)
     return out
 
 
 def _kernel_inputs(sources: CylinderSources, observers, magnet_pos, magnet_rot):
     """Observers in each source's own frame, dimensions and polarizations, (N k, 3) or (N k, 2) each."""
     n = len(magnet_pos)
-    # Elementwise products, not stacked matmul: numpy's batched 3x3 matmul is several times slower.
-    obs_magnet = ((observers - magnet_pos)[:, :, None] * magnet_rot).sum(axis=1)  # R^T (o - p)
+    # einsum, not stacked matmul (2x slower) nor elementwise products and a sum (5x slower), for N 3x3 products
+    obs_magnet = np.einsum("ni,nij->nj", observers - magnet_pos, magnet_rot)  # R^T (o - p)
     obs_local = np.stack([(obs_magnet - x) @ Rk for x, Rk in zip(sources.positions, sources.rotations)], axis=1)
     return (obs_local.reshape(-1, 3), np.tile(sources.dimensions, (n, 1)), np.tile(sources.polarizations, (n, 1)))
 
@@ -262,9 +262,12 @@ class ToolField:
         if model == "exact":
             # magpylib's elliptic-integral loop never ends on a NaN: non-finite poses give NaN without calling it
             ok = np.isfinite(observers).all(1) & np.isfinite(magnet_pos).all(1) & np.isfinite(magnet_rot).all((1, 2))
-            B = np.full((n, 3), np.nan)
-            if ok.any():
-                B[ok] = cylinder_field(self.sources, observers[ok], magnet_pos[ok], magnet_rot[ok])
+            if ok.all():  # the usual case: no masked copies of the poses
+                B = cylinder_field(self.sources, observers, magnet_pos, magnet_rot)
+            else:
+                B = np.full((n, 3), np.nan)
+                if ok.any():
+                    B[ok] = cylinder_field(self.sources, observers[ok], magnet_pos[ok], magnet_rot[ok])
         elif model == "dipole":
             m_world = np.einsum("nij,j->ni", magnet_rot, self.sources.moment_vector)
             B = dipole_field(m_world, observers, magnet_pos + magnet_rot @ self.sources.centre)
