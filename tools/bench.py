@@ -722,6 +722,38 @@ def budget(runs: int = 30) -> dict:
     return out
 
 
+def motion(step_deg: float = 10.0, field_mT: float = 5.0) -> dict:
+    """Arm time of the 10-degree octant at 5 mT (``magtwin design --method auto``'s targets), run on the simulated
+    arm: ``rest_to_rest_arm_s`` in the grid's meander (the paper's order, before the least-time tour),
+    ``arm_s`` in the least-time order (``plan_sequence(order="tour")``). Both stop at every via point
+    (rest-to-rest trapezoids; smooth trajectories are not built yet) and count moving and settling, not the
+    measurement's dwell; both plans pass the safety gate's dense check before they run."""
+    import tempfile
+
+    from bridge.hall import SimHall
+    from bridge.run import execute_plan
+    from bridge.sim_robot import SimRobot
+    from twin import Setup, Twin
+    from twin.planning.sequence import plan_sequence
+    from twin.studies.design_grid import run_design
+    from twin.studies.scan import grid
+
+    ay, az = grid(0, 90, step_deg, "alpha_y"), grid(0, 90, step_deg, "alpha_z")
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for scene in ("free", "confocal"):
+            twin = Twin(Setup(scene=scene))
+            stops = run_design(twin, field_mT * 1e-3, ay, az, ("axis",), workers=None).stops()
+            entry = {}
+            for key, order in (("rest_to_rest_arm_s", "given"), ("arm_s", "tour")):
+                plan = plan_sequence(twin, stops, order=order)
+                robot = SimRobot(twin.setup)
+                execute_plan(plan, twin, robot, SimHall(twin, robot), Path(tmp) / f"{scene}_{order}")
+                entry[key], entry["targets"] = robot.sim_time_s, plan.n_targets
+            entry["ratio"] = entry["arm_s"] / entry["rest_to_rest_arm_s"]
+            out[scene] = entry
+    return out
+
 
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "import_time": import_time,
@@ -740,6 +772,7 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "calibration": calibration,
     "refine": refine,
     "budget": budget,
+    "motion": motion,
 }
 
 
