@@ -103,6 +103,7 @@ def test_the_least_time_order_is_never_longer_than_the_given_one_and_exact_when_
         if n == 7:
             best = min(tour_seconds(o, cost, start) for o in itertools.permutations(range(n)))
             assert tour_seconds(order, cost, start) == pytest.approx(best)
+    assert least_time_order(np.empty((0, 6)), home) == [] and least_time_order([home], home) == [0]
 
 
 def test_an_octant_plan_in_tour_order_visits_the_same_targets_in_less_arm_time(tmp_path):

@@ -62,7 +62,7 @@ def least_time_order(Q, q_start, speed: float = 1.0) -> list[int]:
     """The order to visit configurations Q (N, 6) from ``q_start`` in the least rest-to-rest arm time: the better
     of 2-opt from the given order and nearest neighbour plus 2-opt (exact up to BRUTE_FORCE_STOPS), so never
     longer than the given order (a scan's meander) by these costs."""
-    Q = np.atleast_2d(np.asarray(Q, float))
+    Q = np.asarray(Q, float).reshape(-1, 6)
     if len(Q) < 2:
         return list(range(len(Q)))
     cost = move_seconds(Q, Q, speed)
