@@ -251,6 +251,13 @@ class Ned2Emulator:
     def _cmd_get_joints(self):
         return self.sim.joints().tolist()
 
+    def _cmd_get_pose(self):
+        """pyniryo's ``get_pose``: x, y, z (m) and roll, pitch, yaw (rad) of ``tool_link`` in ``base_link``'s frame
+        (no Niryo tool is mounted, so the TCP is tool_link), from the twin's kinematics at the measured joints.
+        As the arm's own forward kinematics, positions are rounded to 1 mm; the angles are tf's sxyz
+        (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+        return tool_link_pose(self.sim, self.sim.joints())
+
     def _cmd_move(self, position, linear="FALSE"):
         if not isinstance(position, dict) or position.get("obj_type") != "JOINTS":
             raise ValueError("this emulator moves in joints only (a JOINTS object)")
@@ -299,6 +306,23 @@ class Ned2Emulator:
             raise ValueError(f"stall time must be between 0 and 600 s, got {seconds!r}")
         self._stall_s = value
         return []
+
+
+def tool_link_pose(sim: SimRobot, q) -> list[float]:
+    """[x, y, z, roll, pitch, yaw] of tool_link in base_link's frame at joints q (m, rad), as the Ned2 reports it."""
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    model = sim.model
+    data = mujoco.MjData(model)  # its own: the simulation's data belongs to the simulation thread
+    data.qpos[sim.assembly.joint_qpos] = q
+    mujoco.mj_kinematics(model, data)
+    base = model.body("base_link").id
+    R_base, p_base = data.xmat[base].reshape(3, 3), data.xpos[base]
+    site = model.site("tool_link").id
+    position = R_base.T @ (data.site_xpos[site] - p_base)
+    rotation = R_base.T @ data.site_xmat[site].reshape(3, 3)
+    return [*np.round(position, 3).tolist(), *Rotation.from_matrix(rotation).as_euler("xyz").tolist()]
 
 
 def emulator_command(host: str, port: int, command: str, *params):

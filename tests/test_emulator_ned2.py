@@ -195,3 +195,24 @@ def test_after_niryos_own_home_pose_fields_and_park_need_no_manual_step(tmp_path
                 vm.set_field(5e-3 * np.array([np.sin(t), 0.3, np.cos(t)]) / np.hypot(1, 0.3))
             vm.park()
             np.testing.assert_allclose(vm.joints(), [0, 0.5, -1.25, 0, 0, 0], atol=5e-3)
+
+
+def test_get_pose_answers_the_tool_links_pose_from_the_kinematics(emulator):
+    """pyniryo's get_pose on the emulator: tool_link in base_link's frame. At q5 = -90 deg the flange points down
+    and tool_link sits 48.2 mm x 9.25 mm from the joint-5 anchor (0.247, 0, 0.4198) turned by 90 deg about y
+    (docs/ned2.md section 2): (0.256, 0, 0.372) m, tool x along -z."""
+    pytest.importorskip("pyniryo")
+    from pyniryo import JointsPosition, NiryoRobot
+    from scipy.spatial.transform import Rotation
+
+    robot = NiryoRobot(verbose=False)
+    robot._NiryoRobot__port = emulator.port
+    robot.connect("127.0.0.1")
+    try:
+        robot.move(JointsPosition(0.0, 0.0, 0.0, 0.0, -np.pi / 2, 0.0))
+        pose = robot.get_pose()
+    finally:
+        robot.close_connection()
+    np.testing.assert_allclose([pose.x, pose.y, pose.z], [0.247 + 0.00925, 0.0, 0.4198 - 0.0482], atol=2e-3)
+    tool_x = Rotation.from_euler("xyz", [pose.roll, pose.pitch, pose.yaw]).as_matrix()[:, 0]
+    np.testing.assert_allclose(tool_x, [0, 0, -1], atol=2e-3)
