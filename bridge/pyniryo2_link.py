@@ -101,7 +101,6 @@ class PyNiryo2Link(RobotLink):
             except Exception:  # noqa: BLE001
                 pass
             self._robot = None
-        self._watchdog.close()
 
 
 def _client_class():

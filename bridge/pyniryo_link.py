@@ -58,7 +58,6 @@ class PyNiryoLink(RobotLink):
         """Drop a connection whose call hangs or failed: a new connect() is needed."""
         robot, self._robot = self._robot, None
         _close_quietly(robot)
-        self._watchdog.reset()
 
     def connect(self) -> None:
         from pyniryo import NiryoRobot
@@ -118,7 +117,6 @@ class PyNiryoLink(RobotLink):
     def close(self) -> None:
         robot, self._robot = self._robot, None
         _close_quietly(robot)
-        self._watchdog.close()
 
 
 def _silent_logger():

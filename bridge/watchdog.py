@@ -35,9 +35,3 @@ class Watchdog:
         if "error" in outcome:
             raise outcome["error"]
         return outcome["value"]
-
-    def reset(self) -> None:
-        """Nothing to drop: an abandoned call's thread ends with its connection."""
-
-    def close(self) -> None:
-        """As ``reset``: kept so that a link's close reads the same for every client."""

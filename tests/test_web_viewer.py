@@ -43,6 +43,13 @@ def test_a_taken_port_is_one_line_before_the_work(tmp_path):
     assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "s").exists()
 
 
+def test_the_emulators_viewer_and_rosbridge_cannot_share_a_port():
+    """Both default to 9090: refused in one line before anything listens (and no page is kept for a refusal)."""
+    p = subprocess.run([*MAGTWIN, "emulate", "ned2", "--port", "0", "--state-port", "0", "--rosbridge-port", "47999",
+                        "--rerun", "web=127.0.0.1:47999"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "ask for one port" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
 def _listening_addresses(port: int) -> set[str]:
     """The local addresses listening on TCP ``port`` (Linux's /proc/net/tcp, hex little-endian IPv4)."""
     found = set()
@@ -98,7 +105,7 @@ def test_a_run_is_served_to_a_browser_and_drawn(plan3, tmp_path):
 
 
 @pytest.mark.slow
-def test_the_emulator_prints_its_viewer_and_serves_the_arm(tmp_path):
+def test_the_emulator_prints_its_viewers_url_and_serves_the_page(tmp_path):
     ports = [_free_port() for _ in range(3)]
     emu = subprocess.Popen([*MAGTWIN, "emulate", "ned2", "--port", str(ports[0]), "--state-port", str(ports[1]),
                             "--rosbridge-port", "0", "--time-scale", "0", "--rerun", f"web=127.0.0.1:{ports[2]}"],

@@ -43,7 +43,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     web_viewer.send_announcements_to(sys.stderr if getattr(args, "json", False) else None)  # stdout: the JSON
     try:
         status = _run(args)
-        web_viewer.serve_until_interrupted()  # a --rerun web page keeps the finished recording until Ctrl-C
+        if status in (0, 3):  # done, or stopped safely: the page keeps the finished recording until Ctrl-C
+            web_viewer.serve_until_interrupted()
         return status
     finally:
         web_viewer.stop_all()

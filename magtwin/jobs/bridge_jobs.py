@@ -21,6 +21,7 @@ from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, check_replaceable, write_csv
 from twin.model.recording import Recorder
 from twin.model.twin import Twin
+from twin.model.web_viewer import is_web_target, parse_web_target
 from twin.planning.plans import Plan
 
 
@@ -46,6 +47,9 @@ def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, ti
     if not (np.isfinite(time_scale) and 0 <= time_scale <= 100):
         raise ConfigError(f"--time-scale must be between 0 (as fast as possible) and 100, got {time_scale:g}")
     _check_ports_free({"--port": port, "--state-port": state_port, "--rosbridge-port": rosbridge_port})
+    if rerun and is_web_target(rerun) and rosbridge_port and parse_web_target(rerun).port == rosbridge_port:
+        raise ConfigError(f"--rerun {rerun} and --rosbridge-port {rosbridge_port} ask for one port (both default to "
+                          f"9090): give the viewer another, e.g. --rerun web=127.0.0.1:9091")
     twin = Twin(setup)
     recorder = _recorder(rerun, twin)  # before anything listens: a bad target is refused first
     emu = Ned2Emulator(setup, port=port, state_port=state_port, time_scale=time_scale,
@@ -119,8 +123,8 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
     twin = Twin(setup)
     gate = SafetyGate(twin)
     prepared = _prepared(plan, twin, Path(out), resume, speed, gate)  # refused before anything connects or moves
+    recorder = _recorder(rerun, twin)  # a viewer that cannot start is refused before anything connects
     robot_link = connect_robot(robot, client, twin.setup)
-    recorder = _recorder(rerun, twin)
     on_waypoint = (lambda record, total: recorder.log_waypoint(twin, record, total)) if recorder else None
     try:
         sensor = connect_hall(hall, twin, robot_link)
@@ -162,8 +166,8 @@ def teach(setup, *, robot="127.0.0.1:40001", client="pyniryo", hall="sim", out, 
     """Hand-guided teaching in learning mode: Enter records a pose, q ends; writes plan.json and teach.csv."""
     folder = OutputFolder(out, "teach")
     twin = Twin(setup)
-    robot_link = connect_robot(robot, client, twin.setup)
     recorder = _recorder(rerun, twin)
+    robot_link = connect_robot(robot, client, twin.setup)
     try:
         session = TeachSession(twin, robot_link, connect_hall(hall, twin, robot_link))
         session.start()
