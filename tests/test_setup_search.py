@@ -203,12 +203,13 @@ def test_place_refuses_bad_input_in_one_line(monkeypatch):
 
 
 def test_pool_workers_exit_when_their_parent_is_killed(tmp_path):
-    """A kill of magtwin (not Ctrl-C) reaches only the parent: its workers must not run on for nobody."""
+    """A kill of magtwin (not Ctrl-C) reaches only the parent: its workers must not run on for nobody. Each worker
+    writes its pid in one write (print's two writes from two processes could interleave into one line)."""
     import time
 
     script = tmp_path / "parent.py"
     script.write_text("import os, sys, time\nfrom twin.placement.task_pool import map_tasks\n"
-                      "def work(t):\n    print(os.getpid(), flush=True)\n    time.sleep(60)\n"
+                      "def work(t):\n    os.write(1, f'{os.getpid()}\\n'.encode())\n    time.sleep(60)\n"
                       "if __name__ == '__main__':\n    map_tasks(work, [1, 2], workers=2)\n")
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=tmp_path,
                               env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
