@@ -26,7 +26,8 @@ from twin.model.collision import CollisionChecker
 from twin.planning.escape import MAX_TRAVEL_RAD, clearance, in_margin_only
 from twin.planning.paths import densify
 
-ESCAPE_TOLERANCE_M = 1e-5  # an escape may graze its starting clearance between checks, never go deeper
+ESCAPE_TOLERANCE_M = 1e-5
+GUARDED_SPEED = 0.05  # fraction of the maximum joint velocity for a touch (docs/scene_files.md section 5)  # an escape may graze its starting clearance between checks, never go deeper
 
 
 class UnsafeMotion(MagtwinError):
@@ -135,6 +136,33 @@ class SafetyGate:
                              f"{np.degrees(q).round(1).tolist()} deg: {self.checker.check(q).summary()}")
         if not self.checker.is_free(path[-1]):
             self._refuse(f"{prefix}the escape ends inside the margin: {self.checker.check(path[-1]).summary()}")
+        return path[1:]
+
+    def check_guarded(self, q_from, q_to, speed: float, tool_travel_m: float, max_travel_m: float,
+                      where: str = "") -> np.ndarray:
+        """The via-points of a guarded touch (a short move of the tool tip onto a part), or UnsafeMotion.
+
+        The one motion that may bring the tool, and only the tool, into contact: finite, inside the joint ranges
+        less the margin, at most ``GUARDED_SPEED`` of the maximum velocity, the tip travelling at most
+        ``max_travel_m``, one joint step of at most ``max_step_rad``, and along the whole polyline (densely) every
+        arm link free at the margin: a contact of anything but the magnet tool refuses it."""
+        prefix = f"{where}: " if where else ""
+        path = self._as_path(q_from, [q_to], prefix)
+        self._check_speed_and_limits(path, speed, prefix)
+        if speed > GUARDED_SPEED + 1e-12:
+            self._refuse(f"{prefix}a guarded touch runs at most {GUARDED_SPEED:g} of the maximum speed, got {speed:g}")
+        if not (np.isfinite(tool_travel_m) and 0 <= tool_travel_m <= max_travel_m):
+            self._refuse(f"{prefix}the touch would move the tip {tool_travel_m * 1e3:.1f} mm (at most "
+                         f"{max_travel_m * 1e3:.1f} mm)")
+        if np.max(np.abs(np.diff(path, axis=0))) > self.max_step_rad:
+            self._refuse(f"{prefix}a touch moves a joint more than {np.degrees(self.max_step_rad):.1f} deg")
+        tool = {self.twin.model.geom(int(g)).name for g in self.twin.assembly.tool_geoms}
+        for q in densify(path, DENSE_STEP_RAD):
+            report = self.checker.check(q)
+            others = [c for c in report.contacts if c.self_collision or not {c.geom1, c.geom2} & tool]
+            if others:
+                self._refuse(f"{prefix}the touch brings the arm (not only the tool) near the scene at "
+                             f"{np.degrees(q).round(1).tolist()} deg: {others[0].geom1} / {others[0].geom2}")
         return path[1:]
 
     def _check_speed_and_limits(self, path: np.ndarray, speed, prefix: str) -> None:

@@ -66,7 +66,7 @@ from twin.bench.ned2 import ROBOT_BODIES
 from twin.bench.setup import ArmCorrection, SensorPose, Setup
 from twin.core.errors import MagtwinError
 from twin.core.io import atomic_write_text
-from twin.core.textfiles import read_toml
+from twin.core.textfiles import read_toml, toml_value
 
 
 class _Strict(BaseModel):
@@ -171,14 +171,7 @@ class CalFile(_Strict):
     fit: _Fit = _Fit()
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, float):
-        return repr(float(round(v, 12)))
-    return str(v)
+_toml_value = toml_value
 
 
 def write_calibration(path, twin, cal, source: str = "") -> Path:

@@ -1,6 +1,9 @@
 """Build the built-in lab scenes: trimesh geometry -> coacd convex parts -> assets/scenes/<name>.xml.
 
-    python tools/make_scenes.py [cryostat] [confocal]
+    python tools/make_scenes.py [--files-only] [cryostat] [confocal]
+
+It also writes each scene as a scene file (assets/scenes/<name>.toml, its parts as STL under assets/scenes/<name>/)
+with touchable features, for `magtwin scene build` and `magtwin scene register`; ``--files-only`` writes just those.
 
 Each scene is a Python function here next to the XML it writes (dm_control suite style). Dimensions and
 their sources or assumptions are listed in assets/scenes/README.md; the coacd parameters used are
@@ -13,6 +16,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +52,7 @@ def parts_of(mesh: trimesh.Trimesh) -> list[np.ndarray]:
     return decompose(np.asarray(mesh.vertices), np.asarray(mesh.faces))
 
 
-def cryostat() -> SceneSpec:
+def cryostat() -> Scene:
     """Built in a local frame (u = from the robot towards the cryostat, v = u rotated +90 deg about z), then
     turned to azimuth AZIMUTH and moved to DISTANCE from the robot base. The optical side (port, cold head)
     faces away from the arm; the arm reaches the top and the robot-facing back side."""
@@ -74,14 +78,37 @@ def cryostat() -> SceneSpec:
     }
     place = trimesh.transformations.rotation_matrix(azimuth, [0, 0, 1])
     place[:2, 3] = distance * np.cos(azimuth), distance * np.sin(azimuth)
-    components = {name: parts_of(mesh.copy().apply_transform(place)) for name, mesh in local.items()}
+    meshes = {name: mesh.copy().apply_transform(place) for name, mesh in local.items()}
     sample = tuple(place[:3, :3] @ [0, 0, sample_z] + place[:3, 3])
     colors = {"window": (0.6, 0.8, 1.0, 0.5), "cold_head": (0.6, 0.6, 0.65, 1), "shroud": (0.8, 0.8, 0.82, 1)}
-    return SceneSpec("cryostat", "optical-access cryostat at azimuth 135 deg: shroud with top window, sample at "
-                     "its centre, optical port and cold head on the far side", sample, components, colors)
+    at = lambda u, v, z: tuple(place[:3, :3] @ [u, v, z] + place[:3, 3])  # noqa: E731 - local frame -> world
+    features = {  # marks the tip is put on (world, m), where the arm reaches them with the tool vertical
+        "base_plate": [("plate corner near the arm", "point", at(-0.09, -0.09, plate_top), None),
+                       ("plate corner left", "point", at(-0.09, 0.09, plate_top), None),
+                       ("plate corner right", "point", at(0.09, -0.09, plate_top), None)],
+        "shroud": [("shroud rim right", "point", at(0.0, -0.045, shroud_top), None),
+                   ("shroud top", "plane", at(-0.045, 0.0, shroud_top), (0, 0, 1))],
+        "cold_head": [("cold head top edge", "point", at(-0.03, 0.17, 0.30), None)],
+    }
+    return Scene("cryostat", "optical-access cryostat at azimuth 135 deg: shroud with top window, sample at "
+                 "its centre, optical port and cold head on the far side", sample, meshes, colors, features)
 
 
-def confocal() -> SceneSpec:
+def _confocal_features(sx, sy, board_top) -> dict:
+    """Marks the tip is put on, and faces touched by guarded moves (world, m): chosen where the arm reaches them
+    with the tool vertical at the placement-uncertainty margin (the far mounts are out of reach, the stage under
+    the microscope blocked)."""
+    return {
+        "breadboard": [("breadboard corner near the arm", "point", (0.185, -0.14, board_top), None),
+                       ("breadboard mark at x 300", "point", (0.30, -0.13, board_top), None),
+                       ("breadboard mark on the axis", "point", (0.20, 0.0, board_top), None),
+                       ("breadboard top", "plane", (0.25, -0.13, board_top), (0, 0, 1))],
+        "mount_2": [("mount 2 top corner", "point", (sx - 0.105, sy + 0.095, 0.18), None),
+                    ("mount 2 top", "plane", (sx - 0.085, sy + 0.115, 0.18), (0, 0, 1))],
+    }
+
+
+def confocal() -> Scene:
     sx, sy = 0.36, 0.0  # sample under the objective
     board_top = 0.0127
     stage_top = board_top + 0.100
@@ -110,39 +137,87 @@ def confocal() -> SceneSpec:
         box((sx + 0.05, sy - 0.02, board_top), (sx + 0.09, sy + 0.02, board_top + 0.05)),  # drive motor
     ])
     components = {
-        "breadboard": parts_of(box((0.175, -0.15, 0.0), (0.625, 0.15, board_top))),
-        "stage": parts_of(stage),
-        "pcb": parts_of(box((sx - 0.025, sy - 0.025, stage_top), (sx + 0.025, sy + 0.025, pcb_top))),
-        "sma_cable": parts_of(horizontal_cylinder(0.003, (sx, sy - 0.025, pcb_top + 0.003),
-                                                  (sx, sy - 0.08, pcb_top + 0.003))),
-        "objective": [np.asarray(objective.vertices)],
-        "microscope": parts_of(microscope),
+        "breadboard": box((0.175, -0.15, 0.0), (0.625, 0.15, board_top)),
+        "stage": stage,
+        "pcb": box((sx - 0.025, sy - 0.025, stage_top), (sx + 0.025, sy + 0.025, pcb_top)),
+        "sma_cable": horizontal_cylinder(0.003, (sx, sy - 0.025, pcb_top + 0.003), (sx, sy - 0.08, pcb_top + 0.003)),
+        "objective": objective,
+        "microscope": microscope,
     }
     # 30 mm cage (four 6 mm rods) carrying the excitation path along -y at z = 0.355, and 12.7 mm posts with
     # mounts around the stage.
     for k, (dx, dz) in enumerate([(-0.015, -0.015), (0.015, -0.015), (-0.015, 0.015), (0.015, 0.015)]):
-        components[f"cage_rod_{k}"] = parts_of(horizontal_cylinder(
-            0.003, (sx + dx, sy - 0.025, 0.355 + dz), (sx + dx, sy - 0.20, 0.355 + dz)))
-    components["cage_plate"] = parts_of(box((sx - 0.02, sy - 0.205, 0.335), (sx + 0.02, sy - 0.195, 0.375)))
+        components[f"cage_rod_{k}"] = horizontal_cylinder(
+            0.003, (sx + dx, sy - 0.025, 0.355 + dz), (sx + dx, sy - 0.20, 0.355 + dz))
+    components["cage_plate"] = box((sx - 0.02, sy - 0.205, 0.335), (sx + 0.02, sy - 0.195, 0.375))
     for k, (px, py, h) in enumerate([(sx, sy - 0.20, 0.335), (sx + 0.10, sy + 0.11, 0.16), (sx - 0.09, sy + 0.11, 0.14),
                                      (sx + 0.10, sy - 0.11, 0.18)]):
-        components[f"post_{k}"] = parts_of(cylinder(0.00635, board_top, h, (px, py)))
+        components[f"post_{k}"] = cylinder(0.00635, board_top, h, (px, py))
         if h < 0.3:
-            components[f"mount_{k}"] = parts_of(box((px - 0.02, py - 0.02, h), (px + 0.02, py + 0.02, h + 0.04)))
+            components[f"mount_{k}"] = box((px - 0.02, py - 0.02, h), (px + 0.02, py + 0.02, h + 0.04))
     colors = {"objective": (0.15, 0.15, 0.15, 1), "pcb": (0.1, 0.45, 0.2, 1), "breadboard": (0.25, 0.25, 0.28, 1),
               "microscope": (0.85, 0.85, 0.8, 1), "stage": (0.5, 0.5, 0.55, 1)}
-    return SceneSpec("confocal", "scanning-stage confocal microscope: breadboard, XYZ stage with the diamond on a "
-                     "microwave PCB, 0.9 NA objective 1 mm above it, tube, cage and posts",
-                     (sx, sy, sample_z), components, colors)
+    features = _confocal_features(sx, sy, board_top)
+    return Scene("confocal", "scanning-stage confocal microscope: breadboard, XYZ stage with the diamond on a "
+                 "microwave PCB, 0.9 NA objective 1 mm above it, tube, cage and posts",
+                 (sx, sy, sample_z), components, colors, features)
 
 
 SCENES = {"cryostat": cryostat, "confocal": confocal}
 
 
+@dataclass(frozen=True)
+class Scene:
+    """A built-in scene's geometry: one trimesh per component (world frame, m), and the touchable features per
+    component: (name, "point" or "plane", world point in m, outward normal or None)."""
+
+    name: str
+    description: str
+    sample: tuple
+    meshes: dict
+    colors: dict
+    features: dict
+
+    def spec(self) -> SceneSpec:
+        return SceneSpec(self.name, self.description, self.sample,
+                         {c: parts_of(m) for c, m in self.meshes.items()}, self.colors)
+
+
+def write_scene_files(scene: Scene) -> Path:
+    """assets/scenes/<name>.toml and its parts assets/scenes/<name>/<component>.stl (mm, world frame: every
+    part's pose is zero), so `magtwin scene build` makes the same scene from files (docs/scene_files.md)."""
+    folder = OUT / scene.name
+    folder.mkdir(exist_ok=True)
+    lines = [f"# {scene.description} (generated by tools/make_scenes.py; edit the generator, not this file)",
+             "[scene]", f'name = "{scene.name}"', f'description = "{scene.description}"',
+             "placement_uncertainty_mm = 10", "", "[coacd]  # the parameters its XML was built with",
+             f"threshold = {COACD_DEFAULTS['threshold']}", f"seed = {COACD_DEFAULTS['seed']}", "", "[sample]",
+             f"position_mm = [{', '.join(f'{v * 1e3:.4f}' for v in scene.sample)}]"]
+    for comp, mesh in scene.meshes.items():
+        mesh.copy().apply_scale(1e3).export(folder / f"{comp}.stl")
+        lines += ["", "[[part]]", f'name = "{comp}"', f'file = "{scene.name}/{comp}.stl"', 'units = "mm"',
+                  "pose_mm_deg = [0, 0, 0, 0, 0, 0]"]
+        if comp in scene.colors:
+            lines.append(f"color = [{', '.join(f'{c:g}' for c in scene.colors[comp])}]")
+        for fname, kind, point, normal in scene.features.get(comp, []):
+            lines += ["", "  [[part.feature]]", f'  name = "{fname}"', f'  kind = "{kind}"',
+                      f"  point_mm = [{', '.join(f'{v * 1e3:.4f}' for v in point)}]"]
+            if normal is not None:
+                lines.append(f"  normal = [{', '.join(f'{v:g}' for v in normal)}]")
+    path = OUT / f"{scene.name}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def main(names: list[str]) -> None:
-    for name in names or SCENES:
+    files_only = "--files-only" in names  # the scene files and part meshes, not the XML (which runs coacd)
+    for name in [n for n in names if n != "--files-only"] or SCENES:
         t0 = time.perf_counter()
-        scene = SCENES[name]()
+        built = SCENES[name]()
+        print(f"{write_scene_files(built)} with its parts")
+        if files_only:
+            continue
+        scene = built.spec()
         path = write_scene(OUT / f"{name}.xml", scene)
         counts = {c: len(p) for c, p in scene.components.items()}
         meta = {"coacd": COACD_DEFAULTS, "parts": counts, "n_parts": sum(counts.values()),

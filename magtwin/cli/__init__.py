@@ -34,6 +34,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import warnings
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)  # numpy overflow notes: inputs are checked instead
+    if not os.environ.get("DISPLAY"):  # pictures (scene build's views) render off-screen without a display
+        os.environ.setdefault("MUJOCO_GL", "egl")
     args = build_parser().parse_args(argv)
     from magtwin.progress import Progress
 

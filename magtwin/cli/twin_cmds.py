@@ -132,6 +132,9 @@ def _scene_commands(sub) -> None:
                    help="sensor (sample) position in the world frame, in --units")
     add_json(p)
     p.set_defaults(func=cmd_scene_import)
+    from magtwin.cli import scene_cmds
+
+    scene_cmds.add_scene_file_commands(scene)
 
 
 def _order(p) -> None:

@@ -64,6 +64,24 @@ def read_toml(path: Path | str, what: str = "file", error: type[Exception] = Con
         raise error(f"{path}: not valid TOML ({err})") from None
 
 
+def toml_value(v) -> str:
+    """One value as TOML (strings, booleans, whole and real numbers, numpy scalars, lists) for the files magtwin
+    writes; reals rounded to 12 significant places, never ``nan`` (the writers check finiteness first)."""
+    import json
+
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (float, np.floating)):
+        return repr(float(round(float(v), 12)) + 0.0)
+    if isinstance(v, np.integer):
+        return str(int(v))
+    return str(v)
+
+
 MAX_CSV_ROWS = 1_000_000
 
 

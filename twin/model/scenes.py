@@ -58,6 +58,9 @@ class SceneSpec:
     sample_point_m: tuple[float, float, float]
     components: dict[str, list[np.ndarray]]  # component name -> convex parts (world vertices, m)
     colors: dict[str, tuple[float, float, float, float]] | None = None
+    # Added to the safety margin of every robot-apparatus pair (MuJoCo sums the two geoms' gaps): how far the
+    # real apparatus may be from this model until it is registered (docs/scene_files.md section 3).
+    placement_gap_m: float = 0.0
 
 
 def write_scene(path: Path | str, scene: SceneSpec) -> Path:
@@ -83,7 +86,9 @@ def write_scene(path: Path | str, scene: SceneSpec) -> Path:
         for k, verts in enumerate(parts):
             name = f"{comp}_{k}"
             ET.SubElement(assets, "mesh", name=name, vertex=" ".join(f"{v:.6f}" for v in np.ravel(verts)))
-            ET.SubElement(world, "geom", name=name, type="mesh", mesh=name, rgba=rgba)
+            geom = ET.SubElement(world, "geom", name=name, type="mesh", mesh=name, rgba=rgba)
+            if scene.placement_gap_m > 0:
+                geom.set("gap", f"{scene.placement_gap_m:.6g}")
     ET.SubElement(world, "site", name="sensor", pos=_fmt(scene.sample_point_m), size="0.002", rgba="1 1 0 1")
     contact = ET.SubElement(root, "contact")
     ET.SubElement(contact, "exclude", body1="world", body2="base_link")
@@ -98,6 +103,8 @@ def _fmt(values) -> str:
 # --- import of the user's own CAD ---------------------------------------------------------------------------
 
 UNITS = {"mm": 1e-3, "m": 1.0}
+# what trimesh reads (STEP/STP through cascadio, which converts to metres: a STEP file's declared unit is honoured)
+MESH_FORMATS = (".stl", ".obj", ".ply", ".glb", ".gltf", ".3mf", ".step", ".stp")
 
 
 @dataclass(frozen=True)
@@ -108,16 +115,20 @@ class ImportResult:
     warnings: tuple[str, ...]
 
 
-def _load_mesh(mesh_path: Path):
+def load_mesh(mesh_path: Path | str):
+    """A mesh or CAD file as one processed trimesh (its own units; STEP in metres), or one SceneError line."""
     import trimesh
+
+    mesh_path = Path(mesh_path)
 
     check_regular_file(mesh_path, "mesh file", SceneError)
     if not mesh_path.is_file():
         raise SceneError(f"mesh file {mesh_path} does not exist")
-    if mesh_path.suffix.lower() not in (".stl", ".obj", ".ply"):
-        raise SceneError(f"mesh file {mesh_path.name}: unsupported format {mesh_path.suffix!r}; use .stl, .obj or .ply")
+    if mesh_path.suffix.lower() not in MESH_FORMATS:
+        raise SceneError(f"mesh file {mesh_path.name}: unsupported format {mesh_path.suffix!r}; use "
+                         f"{', '.join(MESH_FORMATS)}")
     try:  # unprocessed first: trimesh's processing drops non-finite vertices (and their faces) without a word
-        raw = trimesh.load(mesh_path, force="mesh", process=False)
+        raw = trimesh.load(mesh_path, force="mesh", process=False)  # STEP through cascadio, in metres
     except Exception as err:  # noqa: BLE001 - trimesh raises many types for corrupt files
         raise SceneError(f"mesh file {mesh_path.name} cannot be read: {err}") from None
     if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
@@ -142,11 +153,12 @@ def import_scene(mesh_path: Path | str, name: str, units: str, pose_xyz_rpy, sam
         raise SceneError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
     _check_name(name, out_dir or user_scenes_dir())
     scale = UNITS[units]
-    mesh = _load_mesh(mesh_path)
+    mesh = load_mesh(mesh_path)
     notes = []
     if not mesh.is_watertight:
         notes.append(f"{mesh_path.name} is not watertight: the decomposition may fill or miss thin parts")
-    extent = float(np.max(mesh.extents)) * scale
+    mesh_scale = 1.0 if mesh_path.suffix.lower() in (".step", ".stp") else scale  # STEP arrives in metres
+    extent = float(np.max(mesh.extents)) * mesh_scale
     if extent > 5.0:
         notes.append(f"{mesh_path.name} is {extent:.1f} m across in {units}: is it in mm?")
     elif extent < 0.01:
@@ -158,7 +170,7 @@ def import_scene(mesh_path: Path | str, name: str, units: str, pose_xyz_rpy, sam
     if pose.shape != (6,) or sample.shape != (3,) or not (np.all(np.isfinite(pose)) and np.all(np.isfinite(sample))):
         raise SceneError("pose needs X Y Z ROLL PITCH YAW and sample X Y Z, all finite")
     R = rpy_to_matrix(np.radians(pose[3:]))
-    vertices = (np.asarray(mesh.vertices) * scale) @ R.T + pose[:3] * scale
+    vertices = (np.asarray(mesh.vertices) * mesh_scale) @ R.T + pose[:3] * scale
 
     if sample[2] <= 0:
         raise SceneError(f"the sample point must be above the table (z > 0), got z = {sample[2] * 1e3:.1f} mm")
@@ -195,9 +207,17 @@ def _check_name(name: str, out_dir: Path) -> None:
 
 def _parts(mesh_path: Path, vertices, faces, units, pose, coacd_params) -> tuple[list[np.ndarray], bool]:
     """The convex parts, from the cache (keyed by the mesh's hash and every parameter) or from coacd."""
+    return cached_decomposition(mesh_path, [units, pose.tolist()], vertices, faces, coacd_params)
+
+
+def cached_decomposition(mesh_path: Path, key_extra: list, vertices, faces, coacd_params: dict
+                         ) -> tuple[list[np.ndarray], bool]:
+    """coacd's parts of (vertices, faces), cached in ``$MAGTWIN_HOME/cache`` under the SHA-256 of the mesh file,
+    of ``key_extra`` (whatever else changes the vertices: units, a pose) and of the coacd parameters; and whether
+    they came from the cache."""
     params = {**COACD_DEFAULTS, **coacd_params}
     key = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
-    key = hashlib.sha256((key + json.dumps([units, pose.tolist(), params], sort_keys=True)).encode()).hexdigest()
+    key = hashlib.sha256((key + json.dumps([*key_extra, params], sort_keys=True)).encode()).hexdigest()
     cache = magtwin_home() / "cache" / f"{key}.npz"
     try:
         with np.load(cache) as data:
@@ -206,7 +226,7 @@ def _parts(mesh_path: Path, vertices, faces, units, pose, coacd_params) -> tuple
         pass
     parts = decompose(vertices, faces, **params)
     cache.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cache.with_name(f".{cache.name}.tmp.npz")
+    tmp = cache.with_name(f".{cache.name}.{os.getpid()}.tmp.npz")
     np.savez(tmp, **{f"p{i}": p for i, p in enumerate(parts)})
     tmp.replace(cache)
     return parts, False

@@ -1,0 +1,141 @@
+"""Scene files: ``magtwin scene build``, ``scene add``, ``scene move`` and ``scene register``."""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from magtwin.jobs import JobResult
+from twin.core.assets import magtwin_home
+from twin.core.errors import ConfigError
+from twin.model.scene_build import build_scene
+from twin.model.scene_file import Part, moved_scene, read_scene_file, write_scene_file
+
+
+def scene_build(scene_file, *, out, views: bool = True) -> JobResult:
+    """Build a scene file into ``out/scene.xml`` (with scene.json, scene.rrd and views/*.png)."""
+    build = build_scene(scene_file, out, views=views)
+    report = build.report()
+    cached = len(report["from_cache"])
+    line = (f"scene {build.scene.name!r}: {report['n_parts']} parts, {report['n_convex_parts']} convex parts "
+            f"({cached} parts from the cache, {len(report['decomposed'])} decomposed) in {build.seconds:.1f} s; "
+            f"use --scene {build.path}")
+    notes = [f"{name}: {n}" for name, p in report["parts"].items() for n in p["notes"]]
+    if isinstance(report.get("views"), dict) and report["views"].get("png_error"):
+        notes.append(report["views"]["png_error"])
+    return JobResult(report, line, written_to=build.path, notes=notes)
+
+
+def scene_add(scene_file, *, file, pose_mm_deg, name=None, units=None, color=None) -> JobResult:
+    """Add a part to a scene file (its file path kept as given)."""
+    scene = read_scene_file(scene_file)
+    name = name or f"{Path(file).stem}_{len(scene.parts)}"
+    if name in scene.part_names():
+        raise ConfigError(f"{scene.path.name} already has a part {name!r}: give --name, or use scene move")
+    part = Part(name, (scene.path.parent / Path(file).expanduser()).resolve(), tuple(float(v) for v in pose_mm_deg),
+                units, tuple(color) if color else None, (), str(file))
+    written = write_scene_file(scene.with_part(part))
+    read_scene_file(written).part(name)
+    return JobResult({"scene_file": str(written), "part": name, "n_parts": len(scene.parts) + 1},
+                     f"part {name!r} added", written_to=written)
+
+
+def scene_move(scene_file, *, part, pose_mm_deg) -> JobResult:
+    """Give one part of a scene file a new pose (mm, deg)."""
+    scene = read_scene_file(scene_file)
+    old = scene.part(part)
+    written = write_scene_file(scene.with_part(replace(old, pose_mm_deg=tuple(float(v) for v in pose_mm_deg))))
+    return JobResult({"scene_file": str(written), "part": part, "pose_mm_deg": list(pose_mm_deg),
+                      "was_mm_deg": list(old.pose_mm_deg)}, f"part {part!r} moved", written_to=written)
+
+
+def _build_dir(scene, label: str) -> Path:
+    key = hashlib.sha256(str(scene.path).encode()).hexdigest()[:16]
+    return magtwin_home() / "builds" / f"{scene.name}-{key}" / label
+
+
+def _apparatus(scene, nominal, truth_shift_mm, truth_rpy_deg, robot: str, seed: int):
+    """The contact model and the simulated arm's scene: the true apparatus when one is given (or on sim)."""
+    from bridge.touch import HandGuided, SimulatedApparatus
+    from calibration.registration import correction_matrix
+
+    if truth_shift_mm is None and truth_rpy_deg is None and robot != "sim":
+        return HandGuided(), None
+    sample = np.asarray(scene.sample_mm) * 1e-3
+    C = correction_matrix(truth_rpy_deg or (0, 0, 0), np.asarray(truth_shift_mm or (0, 0, 0)) * 1e-3, sample)
+    truth = build_scene(moved_scene(scene, C, 0.0), _build_dir(scene, "truth"), views=False)
+    return SimulatedApparatus([p.surface for p in nominal.parts], C, seed=seed), (C, truth.path)
+
+
+def _truth_error(reg, C) -> dict:
+    dR = reg.matrix[:3, :3].T @ C[:3, :3]
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))))
+    c = reg.about_m
+    return {"translation_error_mm": float(np.linalg.norm(reg.matrix[:3, :3] @ c + reg.matrix[:3, 3]
+                                                         - C[:3, :3] @ c - C[:3, 3]) * 1e3),
+            "rotation_error_deg": angle}
+
+
+def scene_register(scene_file, *, robot="sim", client="pyniryo", truth_shift_mm=None, truth_rpy_deg=None,
+                   write=False, seed=0, progress=None) -> JobResult:
+    """Touch the scene's features, fit the scene's pose correction and report it (and write it with ``write``)."""
+    from bridge.connect import connect_robot
+    from bridge.touch import Toucher, reaimed, touch_targets
+    from calibration.registration import fit_registration
+    from twin.bench.setup import Setup
+    from twin.model.twin import Twin
+
+    scene = read_scene_file(scene_file)
+    if write and (truth_shift_mm is not None or truth_rpy_deg is not None):
+        raise ConfigError("--write is refused with --truth-*: a rehearsed registration never changes the scene file")
+    targets = touch_targets(scene)
+    if len(targets) < 3:
+        raise ConfigError(f"{scene.path.name} declares {len(targets)} touch(es): a registration needs at least 3 "
+                          f"(add [[part.feature]] tables)")
+    nominal = build_scene(scene, _build_dir(scene, "nominal"), views=False)
+    twin = Twin(Setup(scene=str(nominal.path)))
+    contact, truth = _apparatus(scene, nominal, truth_shift_mm, truth_rpy_deg, robot, seed)
+    link = connect_robot(robot, client, Setup(scene=str(truth[1])) if truth and robot == "sim" else twin.setup)
+    try:
+        slack = (scene.placement_uncertainty_mm + 5.0) * 1e-3
+        standoff = twin.setup.margin_m + slack
+        toucher = Toucher(twin, link, contact, standoff_m=standoff, travel_m=standoff + slack)
+        touches = toucher.touch_all(targets, progress)
+        reg = fit_registration(touches, np.asarray(scene.sample_mm) * 1e-3)
+        missed = [t for t in targets if not any(np.allclose(t.nominal_m, m.nominal_m) and t.feature == m.feature
+                                                for m in touches)]
+        if missed:  # small faces the uncorrected aim missed: aimed again where the first fit puts them
+            toucher.notes[:] = [f"{len(missed)} touches aimed again after a first fit of {len(touches)}"]
+            touches += toucher.touch_all([reaimed(t, reg.matrix) for t in missed], progress)
+            reg = fit_registration(touches, np.asarray(scene.sample_mm) * 1e-3)
+    finally:
+        link.close()
+    return _register_result(scene, reg, touches, toucher.notes, truth, write)
+
+
+def _register_result(scene, reg, touches, notes, truth, write) -> JobResult:
+    extent = max(float(np.linalg.norm(np.asarray(p.pose_mm_deg[:3]) - scene.sample_mm)) for p in scene.parts) * 1e-3
+    three_sigma_mm = 3 * reg.position_sigma_mm(max(extent, 0.05))
+    summary = {"translation_mm": (reg.translation_m * 1e3).tolist(), "rotation_deg": reg.rotation_deg.tolist(),
+               "residual_rms_mm": float(np.sqrt(np.mean(reg.residuals_m ** 2)) * 1e3), "n_points": len(touches),
+               "rejected": [touches[i].feature for i in reg.rejected],
+               "translation_sigma_mm": reg.translation_sigma_mm, "rotation_sigma_deg": reg.rotation_sigma_deg,
+               "placement_uncertainty_3sigma_mm": three_sigma_mm,
+               "points": [{"feature": t.feature, "kind": t.kind, "measured_mm": (t.measured_m * 1e3).round(3).tolist(),
+                           "residual_mm": float(r * 1e3)} for t, r in zip(touches, reg.residuals_m)],
+               "skipped": notes}
+    if truth:
+        summary["truth"] = _truth_error(reg, truth[0])
+    written = None
+    if write:
+        written = write_scene_file(moved_scene(scene, reg.matrix, round(three_sigma_mm, 3)))
+        summary["written"] = str(written)
+    t, r = summary["translation_mm"], summary["rotation_deg"]
+    line = (f"scene {scene.name!r} registered from {len(touches)} touches: shift "
+            f"{', '.join(f'{v:+.2f}' for v in t)} mm, turn {', '.join(f'{v:+.3f}' for v in r)} deg about the sample "
+            f"(+-{reg.translation_sigma_mm:.2f} mm, +-{reg.rotation_sigma_deg:.3f} deg), residual rms "
+            f"{summary['residual_rms_mm']:.2f} mm" + (f"; placement_uncertainty_mm = {three_sigma_mm:.2f} (3 sigma)"
+                                                      if written else ""))
+    return JobResult(summary, line, written_to=written, notes=list(notes))

@@ -1,0 +1,296 @@
+"""Scene files: assemblies of STEP and mesh parts built into MJCF, edited part by part, and registered to the
+(simulated) table by touching features with the tool tip."""
+import json
+import shutil
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+
+from calibration.registration import RegistrationError, Touch, correction_matrix, fit_registration
+from twin import Setup, Twin
+from twin.core.assets import asset
+from twin.model.scene_build import build_scene
+from twin.model.scene_file import SceneFileError, moved_scene, read_scene_file
+from twin.model.scenes import load_mesh
+from twin.studies.scan import grid, run_scan
+
+PARTS = asset("parts")
+
+
+@pytest.fixture
+def home(tmp_path, monkeypatch):
+    monkeypatch.setenv("MAGTWIN_HOME", str(tmp_path / "home"))
+    return tmp_path
+
+
+def _five_part_scene(folder):
+    """Four STEP parts (three vendor-style files) and one STL, as a user writes them."""
+    for f in ("post_12mm_75.step", "post_holder_50.step", "aperture_plate_60.step", "xy_stage_70.stl"):
+        shutil.copy(PARTS / f, folder / f)
+    text = """
+[sample]
+position_mm = [330, 0, 50]
+
+[[part]]
+name = "stage"
+file = "xy_stage_70.stl"
+pose_mm_deg = [330, 0, 0, 0, 0, 0]
+
+[[part]]
+name = "holder"
+file = "post_holder_50.step"
+pose_mm_deg = [330, 90, 0, 0, 0, 0]
+
+[[part]]
+name = "post"
+file = "post_12mm_75.step"
+pose_mm_deg = [330, 90, 10, 0, 0, 0]
+
+[[part]]
+name = "holder_2"
+file = "post_holder_50.step"
+pose_mm_deg = [330, -90, 0, 0, 0, 90]
+
+[[part]]
+name = "plate"
+file = "aperture_plate_60.step"
+pose_mm_deg = [280, -40, 0, 0, 0, 0]
+"""
+    path = folder / "lab.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_step_part_is_read_in_its_declared_unit_and_is_closed():
+    mesh = load_mesh(PARTS / "post_12mm_75.step")  # written in mm; cascadio hands it over in metres
+    np.testing.assert_allclose(mesh.extents, [0.0127, 0.0127, 0.075], atol=2e-4)
+    assert mesh.is_watertight
+    np.testing.assert_allclose(mesh.bounds[0, 2], 0.0, atol=1e-9)  # its origin on its base
+    for f in PARTS.glob("*.step"):
+        assert max(load_mesh(f).extents) <= 0.100
+
+
+@pytest.mark.slow
+def test_five_part_scene_builds_and_a_moved_part_is_not_decomposed_again(home):
+    path = _five_part_scene(home)
+    first = build_scene(path, home / "out")
+    assert sorted(first.report()["decomposed"]) == ["holder", "plate", "post", "stage"]  # holder_2: same file
+    assert (home / "out" / "scene.xml").is_file() and (home / "out" / "scene.rrd").is_file()
+    twin = Twin(Setup(scene=str(first.path)))
+    np.testing.assert_allclose(twin.sensor_pos, [0.33, 0, 0.05], atol=1e-9)
+    scene = read_scene_file(path)
+    moved = scene.with_part(replace(scene.part("plate"), pose_mm_deg=(260, -60, 0, 0, 0, 30)))
+    second = build_scene(moved, home / "out", views=False)
+    assert second.report()["decomposed"] == [] and second.seconds < first.seconds / 3
+    before = {p.part.name: p.hulls for p in first.parts}
+    after = {p.part.name: p.hulls for p in second.parts}
+    np.testing.assert_allclose(np.vstack(after["stage"]), np.vstack(before["stage"]))
+    shift = np.vstack(after["plate"]).mean(0) - np.vstack(before["plate"]).mean(0)
+    assert np.linalg.norm(shift[:2]) > 0.02  # the plate moved, and only it
+
+
+def _hull_distances(hulls, points):
+    """Lower bound of each point's distance outside the union of convex hulls (<= 0 inside one)."""
+    from scipy.spatial import ConvexHull
+
+    out = np.full(len(points), np.inf)
+    for h in hulls:
+        eq = ConvexHull(h).equations
+        out = np.minimum(out, np.max(points @ eq[:, :3].T + eq[:, 3], axis=1))
+    return out
+
+
+@pytest.mark.slow
+def test_collision_geometry_is_within_1_mm_of_the_source_surfaces(home):
+    build = build_scene(_five_part_scene(home), home / "out", views=False)
+    for p in build.parts:
+        on_source = p.surface.sample(800, seed=0)
+        assert np.max(_hull_distances(p.hulls, on_source)) < 1e-3, p.part.name  # every surface is covered
+        on_hulls = np.vstack([trimesh.convex.convex_hull(h).sample(200, seed=1) for h in p.hulls])
+        _, d, _ = trimesh.proximity.closest_point(p.surface, on_hulls)
+        inside = p.surface.contains(on_hulls)
+        assert np.max(np.where(inside, 0.0, d)) < 1e-3, p.part.name  # no hull reaches beyond it
+
+
+def _verdicts(scene):
+    t = Twin(Setup(scene=scene))
+    scan = run_scan(t, field_T=5e-3, alpha_y=grid(0, 90, 10, "alpha_y"), alpha_z=grid(0, 90, 10, "alpha_z"))
+    return np.array([p.reachable for p in scan.points]), np.array([p.reason or "" for p in scan.points])
+
+
+@pytest.mark.slow
+def test_the_built_in_confocal_rebuilt_from_its_scene_file_has_the_same_collision_map(home):
+    scene = read_scene_file(asset("scenes", "confocal.toml"))
+    # The placement uncertainty widens the margin until registration; the geometry itself is compared at none.
+    build = build_scene(replace(scene, placement_uncertainty_mm=0.0), home / "confocal", views=False)
+    ok_xml, why_xml = _verdicts("confocal")
+    ok_toml, why_toml = _verdicts(str(build.path))
+    assert len(ok_xml) == 100
+    assert (ok_xml == ok_toml).all() and (why_xml == why_toml).all()
+    assert 0 < ok_xml.sum() < 100
+
+
+def test_scene_files_refuse_nonsense_in_one_line(tmp_path):
+    base = '[sample]\nposition_mm = [300, 0, 50]\n[[part]]\nfile = "x.stl"\npose_mm_deg = [0, 0, 0, 0, 0, 0]\n'
+    cases = {
+        "[sample]\nposition_mm = [300, 0, 50]\n": "lists no parts",
+        base.replace("x.stl", "x.dwg"): "unsupported format",
+        base.replace("[0, 0, 0, 0, 0, 0]", "[0, 0, 0]"): "pose_mm_deg must be 6 finite numbers",
+        base.replace("[0, 0, 0, 0, 0, 0]", "[0, 0, 0, 0, 0, 720]"): "within +-360 deg",
+        base.replace("[300, 0, 50]", "[300, 0, -5]"): "above the table",
+        base + 'units = "inch"\n': "units must be one of mm, m",
+        base + "colour = [1, 0, 0, 1]\n": "unknown key(s) colour",
+        base + '[[part.feature]]\nkind = "edge"\npoint_mm = [0, 0, 0]\n': "kind must be one of plane, point",
+        base + '[[part.feature]]\npoint_mm = [0, 0, 0]\nnormal = [0, 0, 0]\n': "normal is zero",
+        base + '[[part]]\nfile = "x.stl"\nname = "x_0"\npose_mm_deg = [0, 0, 0, 0, 0, 0]\n': "a second part",
+    }
+    for k, (text, says) in enumerate(cases.items()):
+        path = tmp_path / f"s{k}.toml"
+        path.write_text(text)
+        with pytest.raises(SceneFileError, match=says.replace("(", r"\(").replace(")", r"\)").replace("+", r"\+")):
+            read_scene_file(path)
+
+
+def test_scene_move_and_add_edit_the_file_and_keep_the_original(home):
+    path = _five_part_scene(home)
+    original = path.read_text()
+    run = [sys.executable, "-m", "magtwin", "scene"]
+    out = subprocess.run(run + ["move", str(path), "plate", "--pose-mm-deg", "270", "-50", "0", "0", "0", "15"],
+                         capture_output=True, text=True, cwd=home)
+    assert out.returncode == 0, out.stderr
+    assert read_scene_file(path).part("plate").pose_mm_deg == (270, -50, 0, 0, 0, 15)
+    assert (home / "lab.toml.orig").read_text() == original
+    out = subprocess.run(run + ["add", str(path), "post_12mm_75.step", "--pose-mm-deg", "250", "60", "0", "0", "0",
+                                "0", "--name", "post_b", "--json"], capture_output=True, text=True, cwd=home)
+    assert out.returncode == 0 and json.loads(out.stdout)["n_parts"] == 6
+    assert read_scene_file(path).part("post_b").file == (home / "post_12mm_75.step").resolve()
+    out = subprocess.run(run + ["move", str(path), "nothing", "--pose-mm-deg", *["0"] * 6], capture_output=True,
+                         text=True, cwd=home)
+    assert out.returncode == 2 and "no part named 'nothing'" in out.stderr and "Traceback" not in out.stderr
+
+
+# --- registration ------------------------------------------------------------------------------------------
+
+def _point_touches(C, points, rng, sd=2e-4):
+    return [Touch(f"p{k}", "point", np.array(q), np.array([0, 0, 1.0]), C[:3, :3] @ q + C[:3, 3] + rng.normal(0, sd, 3))
+            for k, q in enumerate(np.asarray(points, float))]
+
+
+def test_rigid_fit_recovers_a_known_correction_and_rejects_a_slipped_touch():
+    rng = np.random.default_rng(0)
+    about = np.array([0.36, 0.0, 0.115])
+    C = correction_matrix([0.5, -1.0, 3.0], [0.010, -0.004, 0.002], about)
+    pts = [[0.185, -0.14, 0.013], [0.445, 0.125, 0.2], [0.255, 0.095, 0.18], [0.445, -0.125, 0.22],
+           [0.30, 0.0, 0.013], [0.40, -0.1, 0.013], [0.25, -0.1, 0.1], [0.42, 0.05, 0.05]]
+    touches = _point_touches(C, pts, rng, sd=0.0)
+    reg = fit_registration(touches, about)  # exact data: the correction itself
+    np.testing.assert_allclose(reg.matrix, C, atol=1e-9)
+    np.testing.assert_allclose(reg.rotation_deg, [0.5, -1.0, 3.0], atol=1e-7)
+    np.testing.assert_allclose(reg.translation_m, [0.010, -0.004, 0.002], atol=1e-9)
+    touches = _point_touches(C, pts, rng)
+    touches[2] = replace(touches[2], measured_m=touches[2].measured_m + [0, 0, 0.004])  # the tip slipped 4 mm
+    reg = fit_registration(touches, about)
+    assert reg.rejected == (2,)
+    assert np.linalg.norm(reg.translation_m - [0.010, -0.004, 0.002]) < 5e-4
+
+
+def test_plane_touches_register_when_their_normals_span_three_directions():
+    rng = np.random.default_rng(3)
+    about = np.array([0.3, 0.0, 0.05])
+    C = correction_matrix([1.0, 0.5, -2.0], [-0.006, 0.008, 0.003], about)
+    faces = [([0.22, 0.1, 0.013], [0, 0, 1]), ([0.42, -0.1, 0.013], [0, 0, 1]), ([0.40, 0.12, 0.013], [0, 0, 1]),
+             ([0.24, 0.0, 0.03], [-1, 0, 0]), ([0.36, 0.0, 0.03], [1, 0, 0]), ([0.30, 0.06, 0.03], [0, 1, 0])]
+    touches = []
+    for q, n in faces:
+        q, n = np.array(q), np.array(n, float)
+        u = np.cross(n, [0.3, 0.5, 0.7])
+        u /= np.linalg.norm(u)
+        for s in (-0.008, 0.0, 0.008):
+            p = q + s * u + 0.006 * np.cross(n, u) * (s != 0)
+            touches.append(Touch("f", "plane", p, n, C[:3, :3] @ p + C[:3, 3] + rng.normal(0, 1e-4, 3)))
+    reg = fit_registration(touches, about)
+    assert np.linalg.norm(reg.translation_m - [-0.006, 0.008, 0.003]) < 1e-3
+    assert np.max(np.abs(reg.rotation_deg - [1.0, 0.5, -2.0])) < 0.3
+
+
+def test_registration_refuses_too_few_collinear_or_unfixing_points():
+    about = np.zeros(3)
+    C = np.eye(4)
+    rng = np.random.default_rng(1)
+    with pytest.raises(RegistrationError, match="at least 3 non-collinear"):
+        fit_registration(_point_touches(C, [[0.3, 0, 0.1], [0.3, 0.1, 0.1]], rng), about)
+    with pytest.raises(RegistrationError, match="lie on a line"):
+        fit_registration(_point_touches(C, [[0.3, 0.0, 0.1], [0.3, 0.1, 0.1], [0.3, 0.2, 0.1], [0.3, 0.05, 0.1]],
+                                        rng), about)
+    tops = [Touch("top", "plane", np.array([x, y, 0.01]), np.array([0, 0, 1.0]), np.array([x, y, 0.01]))
+            for x, y in [(0.2, 0.1), (0.3, -0.1), (0.4, 0.05), (0.25, 0.0)]]
+    with pytest.raises(RegistrationError, match="do not fix the scene's pose"):
+        fit_registration(tops, about)  # one face direction: a slide along the table is not measured
+
+
+def _register_cli(scene, *extra, cwd):
+    cmd = [sys.executable, "-m", "magtwin", "scene", "register", str(scene), "--json", *extra]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+@pytest.mark.slow
+def test_register_on_the_simulated_arm_finds_a_10_mm_3_deg_shift(home):
+    scene = asset("scenes", "confocal.toml")
+    r = _register_cli(scene, "--truth-shift-mm", "10", "-6", "4", "--truth-rpy-deg", "1", "-1", "3", cwd=home)
+    assert r["n_points"] >= 4 and r["residual_rms_mm"] < 0.5
+    assert r["truth"]["translation_error_mm"] < 1.0 and r["truth"]["rotation_error_deg"] < 0.3, r["truth"]
+    np.testing.assert_allclose(r["translation_mm"], [10, -6, 4], atol=1.0)
+    np.testing.assert_allclose(r["rotation_deg"], [1, -1, 3], atol=0.3)
+    out = subprocess.run([sys.executable, "-m", "magtwin", "scene", "register", str(scene), "--truth-shift-mm",
+                          "1", "0", "0", "--write"], capture_output=True, text=True, cwd=home)
+    assert out.returncode == 2 and "--write is refused with --truth-*" in out.stderr
+
+
+@pytest.mark.slow
+def test_register_write_moves_the_file_and_the_design_is_free_in_the_true_scene(home):
+    """A registered scene file, rebuilt, puts the octant's poses where the true apparatus lets them be."""
+    from magtwin.jobs.scene_jobs import scene_register
+
+    path = home / "confocal.toml"
+    path.write_text(asset("scenes", "confocal.toml").read_text().replace('file = "confocal/',
+                                                                        f'file = "{asset("scenes", "confocal")}/'))
+    truth_C = correction_matrix([0, 0, 3.0], [0.010, 0.0, 0.0], np.array(read_scene_file(path).sample_mm) * 1e-3)
+    r = scene_register(path, truth_shift_mm=[10, 0, 0], truth_rpy_deg=[0, 0, 3])
+    corrected = moved_scene(read_scene_file(path), correction_matrix(r.summary["rotation_deg"],
+                                                                      np.array(r.summary["translation_mm"]) * 1e-3,
+                                                                      np.array(read_scene_file(path).sample_mm) * 1e-3),
+                            0.0)
+    fitted = build_scene(corrected, home / "fitted", views=False)
+    truth = build_scene(moved_scene(read_scene_file(path), truth_C, 0.0), home / "truth", views=False)
+    t_fit, t_true = Twin(Setup(scene=str(fitted.path))), Twin(Setup(scene=str(truth.path)))
+    scan = run_scan(t_fit, field_T=5e-3, alpha_y=grid(0, 90, 10, "alpha_y"), alpha_z=grid(0, 90, 10, "alpha_z"))
+    from twin import CollisionChecker
+
+    checker = CollisionChecker(t_true.assembly)
+    free = [p for p in scan.points if p.reachable]
+    assert len(free) > 10
+    assert all(checker.is_free(p.q) for p in free)  # every designed pose is free against the true apparatus
+
+
+@pytest.mark.slow
+def test_register_through_pyniryo_on_the_emulated_arm(home):
+    """The same touches through Niryo's own client, the emulator's arm standing in the true apparatus."""
+    pytest.importorskip("pyniryo")
+    from bridge.emulator_ned2 import Ned2Emulator
+    from magtwin.jobs.scene_jobs import scene_register
+
+    scene = read_scene_file(asset("scenes", "confocal.toml"))
+    C = correction_matrix([0, 0, 3.0], [-0.008, 0.006, 0.0], np.array(scene.sample_mm) * 1e-3)
+    truth = build_scene(moved_scene(scene, C, 0.0), home / "truth", views=False)
+    with Ned2Emulator(Setup(scene=str(truth.path)), port=0, state_port=0, time_scale=0) as emu:
+        r = scene_register(scene.path, robot=f"127.0.0.1:{emu.port}", truth_shift_mm=[-8, 6, 0],
+                           truth_rpy_deg=[0, 0, 3])
+        assert not emu.sim.collision_detected()  # every touch ended at contact, none pushed into a part
+    assert r.summary["n_points"] >= 4
+    assert r.summary["truth"]["translation_error_mm"] < 1.0 and r.summary["truth"]["rotation_error_deg"] < 0.3

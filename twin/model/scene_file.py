@@ -1,0 +1,341 @@
+"""Scene files: a lab setup as an assembly of parts (TOML), read, validated and written back.
+
+A scene file lists the apparatus as parts, each a CAD or mesh file placed in the world frame (robot base at the
+origin, z up, table top z = 0), plus the sample (sensor) point, optional keep-out boxes and the features a user
+touches with the tool tip to register the file to the real table (``docs/scene_files.md`` section 1)::
+
+    [scene]
+    placement_uncertainty_mm = 10        # how far the real apparatus may be from this file, before registration
+
+    [sample]
+    position_mm = [360, 0, 114.8]
+
+    [[part]]
+    file = "parts/post_holder.step"      # relative to this file's folder, or absolute
+    pose_mm_deg = [300, 100, 12.7, 0, 0, 0]   # the file's origin in the world; extrinsic x-y-z angles
+    name = "holder"                      # optional; colour = [r, g, b, a] optional; units = "mm" | "m" (meshes)
+
+      [[part.feature]]                   # in the part's own frame (the file's origin and axes), mm
+      name = "holder top"
+      kind = "plane"                     # "plane": touched at several points; "point": one touch on a mark
+      point_mm = [0, 0, 50]
+      normal = [0, 0, 1]                 # outward
+
+Everything here is plain data; building (``twin.model.scene_build``) and registering
+(``calibration.registration``) read it.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from twin.core.errors import MagtwinError
+from twin.core.io import atomic_write_text
+from twin.core.rotations import rpy_to_matrix
+from twin.core.textfiles import read_toml, toml_value
+
+MESH_UNITS = {"mm": 1e-3, "m": 1.0}
+CAD_SUFFIXES = (".step", ".stp")
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".glb", ".gltf", ".3mf")
+FEATURE_KINDS = ("plane", "point")
+MAX_EXTENT_MM = 2000.0  # the Ned2 reaches 440 mm: nothing placed farther than 2 m can matter
+DEFAULT_PLACEMENT_UNCERTAINTY_MM = 10.0
+WRITTEN_MARK = "# scene file (written by magtwin; comments are not kept)"
+
+
+class SceneFileError(MagtwinError):
+    """A scene file cannot be used."""
+
+
+@dataclass(frozen=True)
+class Feature:
+    """A touchable feature of a part, in the part's frame (mm): a plane (point on it, outward normal) touched at
+    ``touches`` points within ``spread_mm`` of ``point_mm``, or a point (a mark, a corner) touched once."""
+
+    name: str
+    kind: str
+    point_mm: tuple[float, float, float]
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    touches: int = 3
+    spread_mm: float = 4.0
+
+
+@dataclass(frozen=True)
+class Part:
+    name: str
+    file: Path  # absolute
+    pose_mm_deg: tuple[float, float, float, float, float, float]
+    units: str | None = None  # a mesh file's unit (None: mm); ignored for STEP, whose declared unit is honoured
+    color: tuple[float, float, float, float] | None = None
+    features: tuple[Feature, ...] = ()
+    source: str = ""  # ``file`` as written in the scene file (kept when it is written back)
+
+    def transform(self) -> np.ndarray:
+        """(4, 4) part frame -> world frame, metres."""
+        T = np.eye(4)
+        T[:3, :3] = rpy_to_matrix(np.radians(self.pose_mm_deg[3:]))
+        T[:3, 3] = np.asarray(self.pose_mm_deg[:3]) * 1e-3
+        return T
+
+    @property
+    def is_cad(self) -> bool:
+        return self.file.suffix.lower() in CAD_SUFFIXES
+
+
+@dataclass(frozen=True)
+class Keepout:
+    name: str
+    min_mm: tuple[float, float, float]
+    max_mm: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SceneFile:
+    path: Path
+    name: str
+    description: str
+    sample_mm: tuple[float, float, float]
+    parts: tuple[Part, ...]
+    keepouts: tuple[Keepout, ...] = ()
+    placement_uncertainty_mm: float = DEFAULT_PLACEMENT_UNCERTAINTY_MM
+    coacd: dict = field(default_factory=dict)
+
+    def part(self, name: str) -> Part:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise SceneFileError(f"{self.path.name}: no part named {name!r}; parts: {', '.join(self.part_names())}")
+
+    def part_names(self) -> list[str]:
+        return [p.name for p in self.parts]
+
+    def with_part(self, part: Part) -> "SceneFile":
+        """This scene with ``part`` replacing the part of its name, or added after the others."""
+        parts = [part if p.name == part.name else p for p in self.parts]
+        if part.name not in self.part_names():
+            parts.append(part)
+        return replace(self, parts=tuple(parts))
+
+    def world_features(self) -> list[tuple[Part, Feature, np.ndarray, np.ndarray]]:
+        """Every feature with its point (m) and normal in the world frame, as this file places it."""
+        out = []
+        for part in self.parts:
+            T = part.transform()
+            for f in part.features:
+                out.append((part, f, T[:3, :3] @ (np.asarray(f.point_mm) * 1e-3) + T[:3, 3],
+                            T[:3, :3] @ np.asarray(f.normal)))
+        return out
+
+
+# --- reading ---------------------------------------------------------------------------------------------------
+
+def _numbers(value, n: int, where: str, limit: float | None = None) -> tuple[float, ...]:
+    ok = isinstance(value, list) and len(value) == n and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    if not ok:
+        raise SceneFileError(f"{where} must be {n} finite numbers, got {json.dumps(value, default=str)[:80]}")
+    if limit is not None and max(abs(float(v)) for v in value) > limit:
+        raise SceneFileError(f"{where} = {value}: values beyond {limit:g} are not a lab setup (mm? degrees?)")
+    return tuple(float(v) for v in value)
+
+
+def _only(table: dict, allowed: set[str], where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise SceneFileError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _feature(raw, where: str) -> Feature:
+    if not isinstance(raw, dict):
+        raise SceneFileError(f"{where} must be a table")
+    _only(raw, {"name", "kind", "point_mm", "normal", "touches", "spread_mm"}, where)
+    kind = raw.get("kind", "plane")
+    if kind not in FEATURE_KINDS:
+        raise SceneFileError(f"{where}.kind must be one of {', '.join(FEATURE_KINDS)}, got {kind!r}")
+    if "point_mm" not in raw:
+        raise SceneFileError(f"{where} needs point_mm = [x, y, z] (the part's frame, mm)")
+    point = _numbers(raw["point_mm"], 3, f"{where}.point_mm", MAX_EXTENT_MM)
+    normal = np.asarray(_numbers(raw.get("normal", [0, 0, 1]), 3, f"{where}.normal"))
+    if np.linalg.norm(normal) < 1e-9:
+        raise SceneFileError(f"{where}.normal is zero: give the outward direction of the face")
+    touches = raw.get("touches", 1 if kind == "point" else 3)
+    if not isinstance(touches, int) or isinstance(touches, bool) or not 1 <= touches <= 12:
+        raise SceneFileError(f"{where}.touches must be a whole number 1..12, got {touches!r}")
+    spread = raw.get("spread_mm", 4.0)
+    if not isinstance(spread, (int, float)) or isinstance(spread, bool) or not 0 <= spread <= 50:
+        raise SceneFileError(f"{where}.spread_mm must be 0..50 mm, got {spread!r}")
+    name = str(raw.get("name", where))
+    return Feature(name, kind, point, tuple(float(v) for v in normal / np.linalg.norm(normal)), touches,
+                   float(spread))
+
+
+def _part(raw, k: int, folder: Path, names: set[str]) -> Part:
+    where = f"part {k + 1}"
+    if not isinstance(raw, dict):
+        raise SceneFileError(f"{where} must be a table ([[part]])")
+    _only(raw, {"file", "units", "pose_mm_deg", "name", "color", "feature"}, where)
+    if not isinstance(raw.get("file"), str) or not raw["file"].strip():
+        raise SceneFileError(f"{where} needs file = \"PATH\" (a .step/.stp or a mesh: "
+                             f"{', '.join(MESH_SUFFIXES)})")
+    file = Path(raw["file"]).expanduser()
+    file = (file if file.is_absolute() else folder / file).resolve()
+    if file.suffix.lower() not in CAD_SUFFIXES + MESH_SUFFIXES:
+        raise SceneFileError(f"{where}: {file.name} has an unsupported format; use "
+                             f"{', '.join(CAD_SUFFIXES + MESH_SUFFIXES)}")
+    name = str(raw.get("name", f"{file.stem}_{k}"))
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,48}", name):
+        raise SceneFileError(f"{where}: name must be 1-48 letters, digits, '-' or '_', got {name!r}")
+    if name in names:
+        raise SceneFileError(f"{where}: a second part named {name!r}: names must differ")
+    units = raw.get("units")
+    if units is not None and units not in MESH_UNITS:
+        raise SceneFileError(f"{where}.units must be one of {', '.join(MESH_UNITS)}, got {units!r}")
+    if "pose_mm_deg" not in raw:
+        raise SceneFileError(f"{where} needs pose_mm_deg = [x, y, z, roll, pitch, yaw] (mm, degrees)")
+    pose = _numbers(raw["pose_mm_deg"], 6, f"{where}.pose_mm_deg", MAX_EXTENT_MM)
+    if max(abs(a) for a in pose[3:]) > 360:
+        raise SceneFileError(f"{where}.pose_mm_deg angles must be within +-360 deg, got {list(pose[3:])}")
+    color = None
+    if "color" in raw:
+        color = _numbers(raw["color"], 4, f"{where}.color")
+        if not all(0 <= c <= 1 for c in color):
+            raise SceneFileError(f"{where}.color must be r, g, b, a in 0..1, got {list(color)}")
+    features = raw.get("feature", [])
+    if not isinstance(features, list):
+        raise SceneFileError(f"{where}.feature must be an array of tables ([[part.feature]])")
+    feats = tuple(_feature(f, f"{where} ({name}) feature {j + 1}") for j, f in enumerate(features))
+    return Part(name, file, pose, units, color, feats, raw["file"])
+
+
+def _keepout(raw, k: int) -> Keepout:
+    where = f"keepout {k + 1}"
+    if not isinstance(raw, dict):
+        raise SceneFileError(f"{where} must be a table ([[keepout]])")
+    _only(raw, {"name", "min_mm", "max_mm"}, where)
+    lo = _numbers(raw.get("min_mm"), 3, f"{where}.min_mm", MAX_EXTENT_MM)
+    hi = _numbers(raw.get("max_mm"), 3, f"{where}.max_mm", MAX_EXTENT_MM)
+    if not all(h - lo_ >= 0.1 for lo_, h in zip(lo, hi)):
+        raise SceneFileError(f"{where}: max_mm must exceed min_mm on every axis, got {list(lo)} .. {list(hi)}")
+    return Keepout(str(raw.get("name", f"keepout_{k}")), lo, hi)
+
+
+def read_scene_file(path: Path | str) -> SceneFile:
+    """A scene file, validated: every problem is one :class:`SceneFileError` line naming the key."""
+    path = Path(path).expanduser().resolve()
+    raw = read_toml(path, "scene file", SceneFileError)
+    _only(raw, {"scene", "sample", "part", "keepout", "coacd"}, path.name)
+    head = raw.get("scene", {})
+    if not isinstance(head, dict):
+        raise SceneFileError(f"{path.name}: [scene] must be a table")
+    _only(head, {"name", "description", "placement_uncertainty_mm"}, f"{path.name} [scene]")
+    unc = head.get("placement_uncertainty_mm", DEFAULT_PLACEMENT_UNCERTAINTY_MM)
+    if not isinstance(unc, (int, float)) or isinstance(unc, bool) or not 0 <= unc <= 50:
+        raise SceneFileError(f"{path.name}: placement_uncertainty_mm must be 0..50 mm, got {unc!r}")
+    sample = raw.get("sample")
+    if not isinstance(sample, dict) or "position_mm" not in sample:
+        raise SceneFileError(f"{path.name} needs [sample] position_mm = [x, y, z] (the sensor, world frame, mm)")
+    _only(sample, {"position_mm"}, f"{path.name} [sample]")
+    sample_mm = _numbers(sample["position_mm"], 3, f"{path.name} [sample] position_mm", MAX_EXTENT_MM)
+    if sample_mm[2] <= 0:
+        raise SceneFileError(f"{path.name}: the sample must be above the table (z > 0), got z = {sample_mm[2]} mm")
+    parts_raw = raw.get("part", [])
+    if not isinstance(parts_raw, list) or not parts_raw:
+        raise SceneFileError(f"{path.name} lists no parts: add [[part]] tables (file, pose_mm_deg)")
+    parts: list[Part] = []
+    for k, p in enumerate(parts_raw):
+        parts.append(_part(p, k, path.parent, {q.name for q in parts}))
+    keepouts = raw.get("keepout", [])
+    if not isinstance(keepouts, list):
+        raise SceneFileError(f"{path.name}: keepout must be an array of tables ([[keepout]])")
+    coacd = raw.get("coacd", {})
+    if not isinstance(coacd, dict):
+        raise SceneFileError(f"{path.name}: [coacd] must be a table")
+    name = str(head.get("name", path.stem))
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name):
+        raise SceneFileError(f"{path.name}: [scene] name must be 1-64 letters, digits, '-' or '_', got {name!r}")
+    return SceneFile(path, name, str(head.get("description", f"scene {name}")), sample_mm, tuple(parts),
+                     tuple(_keepout(k, i) for i, k in enumerate(keepouts)), float(unc), dict(coacd))
+
+
+# --- writing ---------------------------------------------------------------------------------------------------
+
+def _value(v) -> str:
+    return toml_value(round(v, 6) if isinstance(v, float) else v)
+
+
+def _feature_lines(f: Feature) -> list[str]:
+    lines = ["", "  [[part.feature]]", f"  name = {_value(f.name)}", f"  kind = {_value(f.kind)}",
+             f"  point_mm = {_value(list(f.point_mm))}"]
+    if f.kind == "plane":
+        lines += [f"  normal = {_value(list(f.normal))}", f"  touches = {f.touches}",
+                  f"  spread_mm = {_value(f.spread_mm)}"]
+    return lines
+
+
+def scene_file_text(scene: SceneFile) -> str:
+    """The TOML of ``scene`` (what ``scene add``, ``scene move`` and ``register --write`` write)."""
+    lines = [WRITTEN_MARK, "[scene]", f"name = {_value(scene.name)}", f"description = {_value(scene.description)}",
+             f"placement_uncertainty_mm = {_value(scene.placement_uncertainty_mm)}", "", "[sample]",
+             f"position_mm = {_value(list(scene.sample_mm))}"]
+    if scene.coacd:
+        lines += ["", "[coacd]"] + [f"{k} = {_value(v)}" for k, v in sorted(scene.coacd.items())]
+    for p in scene.parts:
+        lines += ["", "[[part]]", f"name = {_value(p.name)}", f"file = {_value(p.source or str(p.file))}",
+                  f"pose_mm_deg = {_value(list(p.pose_mm_deg))}"]
+        if p.units:
+            lines.append(f"units = {_value(p.units)}")
+        if p.color:
+            lines.append(f"color = {_value(list(p.color))}")
+        for f in p.features:
+            lines += _feature_lines(f)
+    for k in scene.keepouts:
+        lines += ["", "[[keepout]]", f"name = {_value(k.name)}", f"min_mm = {_value(list(k.min_mm))}",
+                  f"max_mm = {_value(list(k.max_mm))}"]
+    return "\n".join(lines) + "\n"
+
+
+def write_scene_file(scene: SceneFile, path: Path | str | None = None) -> Path:
+    """Write ``scene`` (atomically) to ``path`` (default: its own file). The first time magtwin rewrites a file
+    it did not write, the original is kept beside it as ``NAME.toml.orig`` (its comments are not carried over)."""
+    path = Path(path or scene.path)
+    if path.exists():
+        text = path.read_text(encoding="utf-8", errors="replace")
+        orig = path.with_name(path.name + ".orig")
+        if not text.startswith(WRITTEN_MARK) and not orig.exists():
+            atomic_write_text(orig, text)
+    text = scene_file_text(scene)
+    try:
+        tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:  # pragma: no cover - a writer bug must never replace a good file
+        raise SceneFileError(f"internal error: the scene file text does not parse ({err}); {path} is unchanged")
+    return atomic_write_text(path, text)
+
+
+def _pose_of(T: np.ndarray) -> tuple[float, ...]:
+    from scipy.spatial.transform import Rotation
+
+    rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)
+    return tuple(float(round(v, 6)) for v in (*(T[:3, 3] * 1e3), *rpy))
+
+
+def moved_scene(scene: SceneFile, correction: np.ndarray, placement_uncertainty_mm: float | None = None) -> SceneFile:
+    """``scene`` with its whole apparatus (parts, sample, keep-outs) moved by ``correction`` (4, 4, world -> world,
+    m): what a registration writes back, and the true apparatus of a rehearsal. A keep-out box becomes the
+    axis-aligned box around its moved corners."""
+    parts = tuple(replace(p, pose_mm_deg=_pose_of(correction @ p.transform())) for p in scene.parts)
+    sample = correction[:3, :3] @ (np.asarray(scene.sample_mm) * 1e-3) + correction[:3, 3]
+    keepouts = []
+    for k in scene.keepouts:
+        lo, hi = np.asarray(k.min_mm), np.asarray(k.max_mm)
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        moved = corners @ correction[:3, :3].T + correction[:3, 3] * 1e3
+        keepouts.append(replace(k, min_mm=tuple(moved.min(0)), max_mm=tuple(moved.max(0))))
+    unc = scene.placement_uncertainty_mm if placement_uncertainty_mm is None else placement_uncertainty_mm
+    return replace(scene, parts=parts, sample_mm=tuple(float(v) for v in sample * 1e3), keepouts=tuple(keepouts),
+                   placement_uncertainty_mm=float(unc))
