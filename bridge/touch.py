@@ -34,34 +34,58 @@ class TouchError(MagtwinError):
     """A touch could not be made."""
 
 
+class TouchAborted(MagtwinError):
+    """A touch went wrong in a way that stops the registration (the arm stopped on its collision detection)."""
+
+
 @dataclass(frozen=True)
 class TouchTarget:
-    """One touch: the feature, its kind, its nominal point and outward normal (world, m), and where on it to aim."""
+    """One touch: the feature, its kind, its nominal point and normal (a plane's or a point's outward normal, a
+    cylinder's axis) in the world (m), where on it to aim and the outward direction the tip comes from there."""
 
     feature: str
     kind: str
     nominal_m: np.ndarray
     normal: np.ndarray
     aim_m: np.ndarray
-    aim_normal: np.ndarray | None = None  # the approach's normal, when the aim has been corrected
+    outward: np.ndarray
+    radius_m: float = 0.0
 
     @property
     def approach_normal(self) -> np.ndarray:
-        return self.normal if self.aim_normal is None else self.aim_normal
+        return self.outward
+
+
+def _cylinder_targets(f, point, axis, toward) -> list[TouchTarget]:
+    """A cylinder's touches: on its side, ``spread_mm`` of arc apart about the side facing ``toward`` (the arm)."""
+    u = toward - (toward @ axis) * axis
+    u = u / np.linalg.norm(u) if np.linalg.norm(u) > 1e-9 else perpendicular_basis(axis)[0]
+    v = np.cross(axis, u)
+    radius = f.radius_mm * 1e-3
+    out = []
+    for k in range(f.touches):
+        phi = (k - (f.touches - 1) / 2) * max(f.spread_mm * 1e-3 / radius, 0.0) if radius > 0 else 0.0
+        radial = np.cos(phi) * u + np.sin(phi) * v
+        out.append(TouchTarget(f.name, "cylinder", point, axis, point + radius * radial, radial, radius))
+    return out
 
 
 def touch_targets(scene) -> list[TouchTarget]:
     """Every touch the scene's features ask for: a plane's ``touches`` points on a circle of ``spread_mm`` about
-    its point (its centre first when odd), a point feature ``touches`` times on its point."""
+    its point (its centre first when odd), a point feature ``touches`` times on its point, a cylinder's
+    ``touches`` points on the side facing the robot, ``spread_mm`` of arc apart."""
     out = []
     for _part, f, point, normal in scene.world_features():
+        if f.kind == "cylinder":
+            out += _cylinder_targets(f, point, normal, -point * [1, 1, 0])
+            continue
         u, v = perpendicular_basis(normal)
         for k in range(f.touches):
             offset = np.zeros(3)
             if f.kind == "plane" and not (f.touches % 2 and k == 0):
                 a = 2 * np.pi * k / f.touches
                 offset = f.spread_mm * 1e-3 * (np.cos(a) * u + np.sin(a) * v)
-            out.append(TouchTarget(f.name, f.kind, point, normal, point + offset))
+            out.append(TouchTarget(f.name, f.kind, point, normal, point + offset, normal))
     return out
 
 
@@ -71,7 +95,7 @@ def reaimed(target: TouchTarget, correction: np.ndarray) -> TouchTarget:
     from dataclasses import replace
 
     aim = correction[:3, :3] @ target.aim_m + correction[:3, 3]
-    return replace(target, aim_m=aim, aim_normal=correction[:3, :3] @ target.normal)
+    return replace(target, aim_m=aim, outward=correction[:3, :3] @ target.outward)
 
 
 class ContactModel:
@@ -109,12 +133,19 @@ class SimulatedApparatus(ContactModel):
         return self._rng.normal(0.0, self.noise_sd_m, 3)
 
     def contact(self, target, start_m, direction, travel_m, robot, twin):
-        if target.kind == "point":  # a mark: the hand puts the tip on it
-            return self.truth[:3, :3] @ target.nominal_m + self.truth[:3, 3]
-        d = ray_distances(self._triangles, start_m, direction)
-        if len(d) == 0 or d.min() > travel_m:
-            return None
-        return start_m + d.min() * direction
+        face = face_offsets(twin, robot.joints())
+        if target.kind == "point":  # a mark: the hand puts the tip on it, if the tool's face can rest there
+            mark = self.truth[:3, :3] @ target.nominal_m + self.truth[:3, 3]
+            back, tilt = 0.02, 1e-3  # the hand tilts the face by what a 1 mm rise across it needs
+            clear = [ray_distances(self._triangles, mark + f - direction * back, direction) for f in face]
+            if min((d.min() if len(d) else np.inf) for d in clear) < back - tilt:
+                return None  # something stands in front of the mark: the face cannot rest on it
+            return mark
+        first = np.inf
+        for f in face:  # the tool's whole front face, not only its centre, meets the apparatus
+            d = ray_distances(self._triangles, start_m + f, direction)
+            first = min(first, d.min()) if len(d) else first
+        return None if first > travel_m else start_m + first * direction
 
 
 def ray_distances(triangles: np.ndarray, origin, direction) -> np.ndarray:
@@ -153,6 +184,21 @@ class HandGuided(ContactModel):
 def tip_offset_m(twin) -> float:
     """From the magnet site (the stack's centre) to the tip (its front face), along tool x."""
     return twin.setup.tool.stack_length_m / 2
+
+
+def face_offsets(twin, q) -> np.ndarray:
+    """Points of the tool's front face (K, 3) relative to the tip, world, m, at configuration q: a cylinder's
+    centre, half and full radius rings; a cuboid's face as a 5 x 5 grid. What meets a part first."""
+    magnet = twin.setup.tool.magnet
+    if magnet.shape == "cuboid":
+        g = np.linspace(-0.5, 0.5, 5)
+        yz = np.array([(a * magnet.size_m[1], b * magnet.size_m[2]) for a in g for b in g])
+    else:
+        a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        ring = np.stack([np.cos(a), np.sin(a)], 1)
+        yz = np.vstack([[0.0, 0.0], ring * magnet.radius_m / 2, ring * magnet.radius_m])
+    rot = twin.kinematic_poses(np.atleast_2d(q))[3][0]
+    return yz @ rot[:, 1:3].T
 
 
 def tip_positions(twin, Q) -> np.ndarray:
@@ -216,16 +262,23 @@ class Toucher:
             return None
         if not isinstance(self.contact_model, HandGuided):
             self._guarded(q_s, hit, direction, float(np.linalg.norm(hit - start)))
-        measured = tip_positions(self.twin, self.robot.joints()[None])[0] + self.contact_model.reading_error()
+        q_c = self.robot.joints()
+        measured = tip_positions(self.twin, q_c[None])[0] + self.contact_model.reading_error()
         self._guarded_back(q_s)
-        return Touch(target.feature, target.kind, target.nominal_m, target.normal, measured)
+        return Touch(target.feature, target.kind, target.nominal_m, target.normal, measured, target.radius_m,
+                     approach=direction, face_offsets_m=face_offsets(self.twin, q_c))
 
     def _guarded(self, q_s, hit, direction, travel) -> None:
         q_c = self._tip_pose(hit, direction, q_s, check=False)
         if q_c is None:
             raise TouchError("the contact pose is outside the joint ranges")
         self.gate.check_guarded(q_s, q_c, GUARDED_SPEED, travel, self.travel_m, "touch")
-        self.robot.move_joints(q_c, GUARDED_SPEED)
+        try:
+            self.robot.move_joints(q_c, GUARDED_SPEED)
+        except RobotError as err:  # a collision stop in a touch: the arm is in contact somewhere unplanned
+            raise TouchAborted(f"{err}: registration stopped with the tool at "
+                               f"{np.round(tip_positions(self.twin, self.robot.joints()[None])[0] * 1e3, 1).tolist()}"
+                               f" mm; free it in learning mode") from None
 
     def _guarded_back(self, q_s) -> None:
         q_now = self.robot.joints()

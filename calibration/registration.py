@@ -7,7 +7,11 @@ The correction turns the apparatus about the sample point c, then shifts it (wor
 
 A touch of a plane feature (point q, outward normal n in the file) at tip position p says p lies on the true
 plane: ``r = n . (R^T (p - c - t) - (q - c))`` (one residual, metres). A touch of a point feature (a mark the tip
-is put on) says p is the true point: ``r = R^T (p - c - t) - (q - c)`` (three residuals). The six parameters
+is put on) says p is the true point: ``r = R^T (p - c - t) - (q - c)`` (three residuals). A touch of a cylinder
+(a point q on its axis, axis a, radius rho) says p is on its side: with ``l = R^T (p - c - t) - (q - c)``,
+``r = |l - (a . l) a| - rho``. The tool meets a face with its flat front, not a point: a plane's residual adds
+the face point nearest the plane, ``min_k n . R^T f_k`` (f_k the face's points relative to the tip), and a
+cylinder's is the distance from the axis to the face along the approach d, ``|R^T d . (l - (a . l) a)| - rho``. The six parameters
 (rotation vector, t) are fitted by least squares; touches whose residual is beyond ``OUTLIER_SIGMAS`` times the
 robust spread of a first, soft-L1 fit are dropped (a slipped touch), at most a quarter of them, and the rest
 fitted again by plain least squares. The covariance is
@@ -40,8 +44,11 @@ class Touch:
     feature: str
     kind: str
     nominal_m: np.ndarray
-    normal: np.ndarray
+    normal: np.ndarray  # a plane's outward normal, a cylinder's axis (unused for a point)
     measured_m: np.ndarray
+    radius_m: float = 0.0  # a cylinder's
+    approach: np.ndarray | None = None  # the tool's approach direction (world), for a touch by its flat face
+    face_offsets_m: np.ndarray | None = None  # (K, 3) points of the tool's face relative to the tip (world)
 
 
 @dataclass(frozen=True)
@@ -87,14 +94,25 @@ def _residuals(x, touches: list[Touch], about) -> np.ndarray:
     out = []
     for tc in touches:
         local = R.T @ (tc.measured_m - about - x[3:]) - (tc.nominal_m - about)
-        out.append([tc.normal @ local] if tc.kind == "plane" else local)
+        if tc.kind == "plane":
+            # A flat face tilted against the plane meets it with the edge nearest to it, not its centre.
+            face = 0.0 if tc.face_offsets_m is None else float(np.min(tc.face_offsets_m @ R @ tc.normal))
+            out.append([tc.normal @ local + face])
+        elif tc.kind == "cylinder":
+            radial = local - (tc.normal @ local) * tc.normal
+            if tc.approach is None:  # a point tip: on the side
+                out.append([np.linalg.norm(radial) - tc.radius_m])
+            else:  # a flat face: tangent to the side, at the radius from the axis along the approach
+                out.append([abs((R.T @ tc.approach) @ radial) - tc.radius_m])
+        else:
+            out.append(local)
     return np.concatenate(out)
 
 
 def _per_touch(r: np.ndarray, touches: list[Touch]) -> np.ndarray:
     out, k = [], 0
     for tc in touches:
-        n = 1 if tc.kind == "plane" else 3
+        n = 3 if tc.kind == "point" else 1
         out.append(float(np.linalg.norm(r[k:k + n])))
         k += n
     return np.array(out)

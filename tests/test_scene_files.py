@@ -294,3 +294,137 @@ def test_register_through_pyniryo_on_the_emulated_arm(home):
         assert not emu.sim.collision_detected()  # every touch ended at contact, none pushed into a part
     assert r.summary["n_points"] >= 4
     assert r.summary["truth"]["translation_error_mm"] < 1.0 and r.summary["truth"]["rotation_error_deg"] < 0.3
+
+
+def test_a_flat_face_on_a_turned_plane_is_fitted_without_bias():
+    """The tool meets a plane with the edge of its flat face nearest to it: the fit accounts for that, so exact
+    touches by a 15 mm-radius face give the exact correction."""
+    about = np.array([0.3, 0.0, 0.05])
+    C = correction_matrix([2.0, -1.5, 1.0], [0.004, -0.003, 0.002], about)
+    R, d = C[:3, :3], np.array([0.0, 0.0, -1.0])
+    a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    face = np.vstack([[0, 0, 0], np.stack([np.cos(a), np.sin(a), 0 * a], 1) * 0.015])
+    touches = _point_touches(C, [[0.2, -0.1, 0.02], [0.4, 0.1, 0.1], [0.3, 0.12, 0.02]], np.random.default_rng(0),
+                             sd=0.0)
+    for q in ([0.25, -0.05, 0.04], [0.35, 0.05, 0.04], [0.3, -0.1, 0.04]):
+        q_true, n_true = C[:3, :3] @ q + C[:3, 3], R @ [0, 0, 1.0]
+        drop = min(n_true @ (q_true + [0, 0, 1.0] + f - q_true) for f in face) / (-(n_true @ d))
+        tip = q_true + [0, 0, 1.0] + drop * d  # the face came down until its lowest point met the plane
+        touches.append(Touch("top", "plane", np.array(q), np.array([0, 0, 1.0]), tip, approach=d, face_offsets_m=face))
+    reg = fit_registration(touches, about)
+    np.testing.assert_allclose(reg.matrix, C, atol=1e-8)
+    assert np.max(np.abs(reg.residuals_m)) < 1e-9
+
+
+@pytest.mark.slow
+def test_register_a_pillar_by_its_side_and_a_block_by_its_top(home):
+    """Cylinder, plane and point features together, on a scene written as a user would."""
+    trimesh.creation.cylinder(radius=20, height=250, sections=64,
+                              transform=trimesh.transformations.translation_matrix([0, 0, 125])).export(home / "p.stl")
+    trimesh.creation.box(extents=[80, 80, 40],
+                         transform=trimesh.transformations.translation_matrix([0, 0, 20])).export(home / "b.stl")
+    (home / "s.toml").write_text("""
+[sample]
+position_mm = [300, -60, 60]
+[[part]]
+name = "pillar"
+file = "p.stl"
+pose_mm_deg = [260, 140, 0, 0, 0, 0]
+  [[part.feature]]
+  name = "pillar side"
+  kind = "cylinder"
+  point_mm = [0, 0, 150]
+  normal = [0, 0, 1]
+  radius_mm = 20
+  spread_mm = 8
+  [[part.feature]]
+  name = "pillar top"
+  kind = "point"
+  point_mm = [0, 0, 250]
+[[part]]
+name = "block"
+file = "b.stl"
+pose_mm_deg = [300, -60, 0, 0, 0, 0]
+  [[part.feature]]
+  name = "block top"
+  kind = "plane"
+  point_mm = [0, 0, 40]
+  spread_mm = 10
+  [[part.feature]]
+  name = "block corner"
+  kind = "point"
+  point_mm = [-35, -35, 40]
+""")
+    r = _register_cli(home / "s.toml", "--truth-shift-mm", "8", "-6", "3", "--truth-rpy-deg", "1", "-1", "3",
+                      cwd=home)
+    assert sum(p["feature"] == "pillar side" for p in r["points"]) == 3
+    assert r["truth"]["translation_error_mm"] < 1.0 and r["truth"]["rotation_error_deg"] < 0.3, r["truth"]
+
+
+@pytest.mark.slow
+def test_hand_guided_registration_writes_the_file_and_accept_clears_the_margin(home):
+    """The real arm's way, on the emulator: for each touch the "user" (this test) guides the tip onto the true
+    apparatus in learning mode and presses Enter; --write moves the file, scene accept drops the margin."""
+    pytest.importorskip("pyniryo")
+    from bridge.emulator_ned2 import Ned2Emulator
+    from bridge.touch import HandGuided, tip_offset_m
+    from magtwin.jobs.scene_jobs import scene_accept, scene_register
+    from twin.kinematics.pose_ik import PoseIK
+
+    path = home / "confocal.toml"
+    path.write_text(asset("scenes", "confocal.toml").read_text().replace('file = "confocal/',
+                                                                        f'file = "{asset("scenes", "confocal")}/'))
+    scene = read_scene_file(path)
+    C = correction_matrix([0, 0, 2.0], [0.006, -0.004, 0.0], np.array(scene.sample_mm) * 1e-3)
+    truth = build_scene(moved_scene(scene, C, 0.0), home / "truth", views=False)
+    ik = PoseIK(Twin(Setup(scene=str(truth.path))))
+    with Ned2Emulator(Setup(scene=str(truth.path)), port=0, state_port=0, time_scale=0) as emu:
+        def hand(prompt):  # "guide the tool tip onto 'NAME' at [x, y, z] mm (file) ..."
+            aim = np.array(json.loads(prompt[prompt.index("["):prompt.index("]") + 1])) * 1e-3
+            tip = C[:3, :3] @ aim + C[:3, 3]
+            centre = tip + np.array([0, 0, 1.0]) * tip_offset_m(ik.twin)
+            q = ik.analytic.solve(centre[None], np.array([[0, 0, -1.0]])).q
+            q = q[np.argmin(np.max(np.abs(q - emu.sim.joints()), axis=1))]
+            q[5] = emu.sim.joints()[5]
+            emu.sim.set_joints_by_hand(q)
+            return ""
+
+        r = scene_register(path, robot=f"127.0.0.1:{emu.port}", write=True, contact=HandGuided(ask=hand))
+    assert r.summary["n_points"] >= 4 and r.summary["residual_rms_mm"] < 0.1
+    registered = read_scene_file(path)
+    assert registered.registered and 0 < registered.placement_uncertainty_mm < 1.5
+    np.testing.assert_allclose(registered.sample_mm, (C[:3, :3] @ np.array(scene.sample_mm) * 1e-3 + C[:3, 3]) * 1e3,
+                               atol=0.5)
+    assert (home / "confocal.toml.orig").is_file()
+    scene_accept(path)
+    assert read_scene_file(path).placement_uncertainty_mm == 0.0
+
+
+def test_parts_placed_on_breadboard_holes_keep_their_holes_when_written_back(home):
+    path = home / "board.toml"
+    shutil.copy(PARTS / "post_12mm_75.step", home / "post.step")
+    path.write_text("""
+[sample]
+position_mm = [330, 0, 50]
+[breadboard]
+origin_mm = [200, -100, 12.7]
+pitch_mm = 25
+[[part]]
+name = "post"
+file = "post.step"
+hole = [4, 6]
+pose_mm_deg = [0, 0, 0, 0, 0, 45]
+""")
+    scene = read_scene_file(path)
+    assert scene.part("post").pose_mm_deg == (300, 50, 12.7, 0, 0, 45)
+    from magtwin.jobs.scene_jobs import scene_move
+
+    scene_move(path, part="post", pose_mm_deg=[0, 0, 0, 0, 0, 0], hole=[5, 6])
+    text = path.read_text()
+    assert "hole = [5, 6]" in text and read_scene_file(path).part("post").pose_mm_deg[:3] == (325, 50, 12.7)
+    scene_move(path, part="post", pose_mm_deg=[310, 40, 12.7, 0, 0, 0])  # a world pose: off the grid
+    assert "hole" not in path.read_text().split("[[part]]")[1]
+    bad = path.read_text().replace("[breadboard]\norigin_mm = [200.0, -100.0, 12.7]\npitch_mm = 25.0\n", "")
+    (home / "bad.toml").write_text(bad.replace('file = "post.step"', 'file = "post.step"\nhole = [1, 2]'))
+    with pytest.raises(SceneFileError, match=r"hole needs a \[breadboard\] table"):
+        read_scene_file(home / "bad.toml")

@@ -1,4 +1,5 @@
-"""Scene-file commands: ``magtwin scene build``, ``scene add``, ``scene move``, ``scene register``."""
+"""Scene-file commands: ``magtwin scene build``, ``scene add``, ``scene move``, ``scene register``,
+``scene accept``."""
 from __future__ import annotations
 
 from magtwin.cli.options import SEED, add_json, number
@@ -23,15 +24,27 @@ def add_scene_file_commands(scene) -> None:
     p.add_argument("--name", help="the part's name (default: the file's stem and its index)")
     p.add_argument("--units", choices=["mm", "m"], help="a mesh file's unit (default mm; STEP keeps its own)")
     p.add_argument("--color", nargs=4, type=UNIT, metavar=("R", "G", "B", "A"), help="colour, 0..1 each")
+    _hole(p)
     add_json(p)
     p.set_defaults(func=cmd_scene_add)
     p = scene.add_parser("move", help="give a part of a scene file a new pose")
     p.add_argument("scene_file", metavar="SCENE.toml", help="the scene file to edit")
     p.add_argument("part", help="the part's name")
     _pose(p)
+    _hole(p)
     add_json(p)
     p.set_defaults(func=cmd_scene_move)
     _register(scene)
+    p = scene.add_parser("accept", help="accept a scene file's registration: its placement uncertainty to 0")
+    p.add_argument("scene_file", metavar="SCENE.toml", help="a scene file register --write has written")
+    add_json(p)
+    p.set_defaults(func=cmd_scene_accept)
+
+
+def _hole(p) -> None:
+    p.add_argument("--hole", nargs=2, type=number(-200, 200, integer=True), metavar=("I", "J"),
+                   help="place on this breadboard hole ([breadboard] in the file): --pose-mm-deg is then relative "
+                        "to it")
 
 
 def _pose(p) -> None:
@@ -69,11 +82,16 @@ def cmd_scene_build(args) -> int:
 
 def cmd_scene_add(args) -> int:
     return emit(args, _jobs().scene_add(args.scene_file, file=args.part_file, pose_mm_deg=args.pose_mm_deg,
-                                        name=args.name, units=args.units, color=args.color))
+                                        name=args.name, units=args.units, color=args.color, hole=args.hole))
 
 
 def cmd_scene_move(args) -> int:
-    return emit(args, _jobs().scene_move(args.scene_file, part=args.part, pose_mm_deg=args.pose_mm_deg))
+    return emit(args, _jobs().scene_move(args.scene_file, part=args.part, pose_mm_deg=args.pose_mm_deg,
+                                         hole=args.hole))
+
+
+def cmd_scene_accept(args) -> int:
+    return emit(args, _jobs().scene_accept(args.scene_file))
 
 
 def cmd_scene_register(args) -> int:

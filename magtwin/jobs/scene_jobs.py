@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from twin.model.scene_file import Part, moved_scene, read_scene_file, write_scen
 
 
 def scene_build(scene_file, *, out, views: bool = True) -> JobResult:
-    """Build a scene file into ``out/scene.xml`` (with scene.json, scene.rrd and views/*.png)."""
+    """Build a scene file into ``out/scene.xml`` (with ``scene.json``, ``scene.rrd`` and ``views/*.png``)."""
     build = build_scene(scene_file, out, views=views)
     report = build.report()
     cached = len(report["from_cache"])
@@ -28,27 +29,54 @@ def scene_build(scene_file, *, out, views: bool = True) -> JobResult:
     return JobResult(report, line, written_to=build.path, notes=notes)
 
 
-def scene_add(scene_file, *, file, pose_mm_deg, name=None, units=None, color=None) -> JobResult:
-    """Add a part to a scene file (its file path kept as given)."""
+def _placed(scene, pose_mm_deg, hole) -> dict:
+    """A part's placement fields: the world pose, or (with ``hole``) the pose relative to that breadboard hole."""
+    pose = tuple(float(v) for v in pose_mm_deg)
+    if hole is None:
+        return {"pose_mm_deg": pose, "hole": None, "hole_origin_mm": None}
+    if scene.breadboard is None:
+        raise ConfigError(f"--hole needs a [breadboard] table (origin_mm, pitch_mm) in {scene.path.name}")
+    origin = scene.breadboard.hole_mm(*hole)
+    return {"pose_mm_deg": tuple(o + v for o, v in zip(origin, pose[:3])) + pose[3:], "hole": tuple(hole),
+            "hole_origin_mm": origin}
+
+
+def scene_add(scene_file, *, file, pose_mm_deg, name=None, units=None, color=None, hole=None) -> JobResult:
+    """Add a part to a scene file (its file path kept as given), at a world pose or relative to a hole."""
     scene = read_scene_file(scene_file)
     name = name or f"{Path(file).stem}_{len(scene.parts)}"
     if name in scene.part_names():
         raise ConfigError(f"{scene.path.name} already has a part {name!r}: give --name, or use scene move")
-    part = Part(name, (scene.path.parent / Path(file).expanduser()).resolve(), tuple(float(v) for v in pose_mm_deg),
-                units, tuple(color) if color else None, (), str(file))
+    part = Part(name, (scene.path.parent / Path(file).expanduser()).resolve(), (0,) * 6, units,
+                tuple(color) if color else None, (), str(file))
+    part = replace(part, **_placed(scene, pose_mm_deg, hole))
     written = write_scene_file(scene.with_part(part))
     read_scene_file(written).part(name)
     return JobResult({"scene_file": str(written), "part": name, "n_parts": len(scene.parts) + 1},
                      f"part {name!r} added", written_to=written)
 
 
-def scene_move(scene_file, *, part, pose_mm_deg) -> JobResult:
-    """Give one part of a scene file a new pose (mm, deg)."""
+def scene_move(scene_file, *, part, pose_mm_deg, hole=None) -> JobResult:
+    """Give one part of a scene file a new pose (mm, deg): in the world, or relative to a breadboard hole."""
     scene = read_scene_file(scene_file)
     old = scene.part(part)
-    written = write_scene_file(scene.with_part(replace(old, pose_mm_deg=tuple(float(v) for v in pose_mm_deg))))
+    written = write_scene_file(scene.with_part(replace(old, **_placed(scene, pose_mm_deg, hole))))
     return JobResult({"scene_file": str(written), "part": part, "pose_mm_deg": list(pose_mm_deg),
                       "was_mm_deg": list(old.pose_mm_deg)}, f"part {part!r} moved", written_to=written)
+
+
+def scene_accept(scene_file) -> JobResult:
+    """Accept a scene file's registration: its placement uncertainty to 0 (the plain margin again)."""
+    scene = read_scene_file(scene_file)
+    if not scene.registered:
+        raise ConfigError(f"{scene.path.name} has not been registered (no [scene] registered): run magtwin scene "
+                          f"register --write first")
+    was = scene.placement_uncertainty_mm
+    written = write_scene_file(replace(scene, placement_uncertainty_mm=0.0))
+    return JobResult({"scene_file": str(written), "placement_uncertainty_mm": 0.0, "was_mm": was,
+                      "registered": scene.registered},
+                     f"registration accepted ({scene.registered}); placement uncertainty {was:g} -> 0 mm: build the "
+                     f"scene again", written_to=written)
 
 
 def _build_dir(scene, label: str) -> Path:
@@ -78,46 +106,65 @@ def _truth_error(reg, C) -> dict:
             "rotation_error_deg": angle}
 
 
+def _fit(touches, scene, notes):
+    """The registration, or its refusal with the touches that were skipped (why there were too few)."""
+    from calibration.registration import RegistrationError, fit_registration
+
+    try:
+        return fit_registration(touches, np.asarray(scene.sample_mm) * 1e-3)
+    except RegistrationError as err:
+        skipped = [n for n in notes if n.endswith("(skipped)")]
+        if not skipped:
+            raise
+        raise RegistrationError(f"{err} ({len(skipped)} touches skipped; first: {skipped[0]})") from None
+
+
 def scene_register(scene_file, *, robot="sim", client="pyniryo", truth_shift_mm=None, truth_rpy_deg=None,
-                   write=False, seed=0, progress=None) -> JobResult:
-    """Touch the scene's features, fit the scene's pose correction and report it (and write it with ``write``)."""
+                   write=False, seed=0, progress=None, contact=None) -> JobResult:
+    """Touch the scene's features, fit the scene's pose correction and report it (and write it with ``write``).
+    ``contact``: how touches meet the apparatus (default: the simulated apparatus on ``sim`` or with ``truth_*``,
+    else the user's hand in learning mode, ``bridge.touch.HandGuided``)."""
     from bridge.connect import connect_robot
     from bridge.touch import Toucher, reaimed, touch_targets
-    from calibration.registration import fit_registration
     from twin.bench.setup import Setup
     from twin.model.twin import Twin
 
     scene = read_scene_file(scene_file)
     if write and (truth_shift_mm is not None or truth_rpy_deg is not None):
         raise ConfigError("--write is refused with --truth-*: a rehearsed registration never changes the scene file")
+    if write and robot == "sim":
+        raise ConfigError("--write is refused with --robot sim: the simulated arm touches the file's own apparatus, "
+                          "so there is nothing to write (register on the real arm: --robot HOST)")
     targets = touch_targets(scene)
     if len(targets) < 3:
         raise ConfigError(f"{scene.path.name} declares {len(targets)} touch(es): a registration needs at least 3 "
                           f"(add [[part.feature]] tables)")
     nominal = build_scene(scene, _build_dir(scene, "nominal"), views=False)
     twin = Twin(Setup(scene=str(nominal.path)))
-    contact, truth = _apparatus(scene, nominal, truth_shift_mm, truth_rpy_deg, robot, seed)
+    contact, truth = (contact, None) if contact else _apparatus(scene, nominal, truth_shift_mm, truth_rpy_deg, robot,
+                                                                  seed)
     link = connect_robot(robot, client, Setup(scene=str(truth[1])) if truth and robot == "sim" else twin.setup)
     try:
         slack = (scene.placement_uncertainty_mm + 5.0) * 1e-3
         standoff = twin.setup.margin_m + slack
         toucher = Toucher(twin, link, contact, standoff_m=standoff, travel_m=standoff + slack)
         touches = toucher.touch_all(targets, progress)
-        reg = fit_registration(touches, np.asarray(scene.sample_mm) * 1e-3)
+        reg = _fit(touches, scene, toucher.notes)
         missed = [t for t in targets if not any(np.allclose(t.nominal_m, m.nominal_m) and t.feature == m.feature
                                                 for m in touches)]
         if missed:  # small faces the uncorrected aim missed: aimed again where the first fit puts them
             toucher.notes[:] = [f"{len(missed)} touches aimed again after a first fit of {len(touches)}"]
             touches += toucher.touch_all([reaimed(t, reg.matrix) for t in missed], progress)
-            reg = fit_registration(touches, np.asarray(scene.sample_mm) * 1e-3)
+            reg = _fit(touches, scene, toucher.notes)
     finally:
         link.close()
     return _register_result(scene, reg, touches, toucher.notes, truth, write)
 
 
 def _register_result(scene, reg, touches, notes, truth, write) -> JobResult:
-    extent = max(float(np.linalg.norm(np.asarray(p.pose_mm_deg[:3]) - scene.sample_mm)) for p in scene.parts) * 1e-3
-    three_sigma_mm = 3 * reg.position_sigma_mm(max(extent, 0.05))
+    # 3 sigma of where a point as far from the sample as the touched features is (the region that was measured).
+    lever = max(float(np.linalg.norm(t.measured_m - reg.about_m)) for t in touches)
+    three_sigma_mm = 3 * reg.position_sigma_mm(lever)
     summary = {"translation_mm": (reg.translation_m * 1e3).tolist(), "rotation_deg": reg.rotation_deg.tolist(),
                "residual_rms_mm": float(np.sqrt(np.mean(reg.residuals_m ** 2)) * 1e3), "n_points": len(touches),
                "rejected": [touches[i].feature for i in reg.rejected],
@@ -130,7 +177,9 @@ def _register_result(scene, reg, touches, notes, truth, write) -> JobResult:
         summary["truth"] = _truth_error(reg, truth[0])
     written = None
     if write:
-        written = write_scene_file(moved_scene(scene, reg.matrix, round(three_sigma_mm, 3)))
+        note = (f"{time.strftime('%Y-%m-%dT%H:%M:%S')}: {len(touches)} touches, residual rms "
+                f"{summary['residual_rms_mm']:.2f} mm, 3 sigma {three_sigma_mm:.2f} mm")
+        written = write_scene_file(replace(moved_scene(scene, reg.matrix, round(three_sigma_mm, 3)), registered=note))
         summary["written"] = str(written)
     t, r = summary["translation_mm"], summary["rotation_deg"]
     line = (f"scene {scene.name!r} registered from {len(touches)} touches: shift "

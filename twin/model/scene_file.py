@@ -43,7 +43,7 @@ from twin.core.textfiles import read_toml, toml_value
 MESH_UNITS = {"mm": 1e-3, "m": 1.0}
 CAD_SUFFIXES = (".step", ".stp")
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".glb", ".gltf", ".3mf")
-FEATURE_KINDS = ("plane", "point")
+FEATURE_KINDS = ("plane", "point", "cylinder")
 MAX_EXTENT_MM = 2000.0  # the Ned2 reaches 440 mm: nothing placed farther than 2 m can matter
 DEFAULT_PLACEMENT_UNCERTAINTY_MM = 10.0
 WRITTEN_MARK = "# scene file (written by magtwin; comments are not kept)"
@@ -56,7 +56,9 @@ class SceneFileError(MagtwinError):
 @dataclass(frozen=True)
 class Feature:
     """A touchable feature of a part, in the part's frame (mm): a plane (point on it, outward normal) touched at
-    ``touches`` points within ``spread_mm`` of ``point_mm``, or a point (a mark, a corner) touched once."""
+    ``touches`` points within ``spread_mm`` of ``point_mm``; a point (a mark, a corner) touched once; or a
+    cylinder (a point on its axis, the axis as ``normal``, ``radius_mm``) touched at ``touches`` points on its
+    side ``spread_mm`` of arc apart."""
 
     name: str
     kind: str
@@ -64,6 +66,7 @@ class Feature:
     normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
     touches: int = 3
     spread_mm: float = 4.0
+    radius_mm: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,8 @@ class Part:
     color: tuple[float, float, float, float] | None = None
     features: tuple[Feature, ...] = ()
     source: str = ""  # ``file`` as written in the scene file (kept when it is written back)
+    hole: tuple[int, int] | None = None  # placed on the breadboard grid: pose_mm_deg is then world, resolved
+    hole_origin_mm: tuple[float, float, float] | None = None  # that hole's centre on the board's top (world, mm)
 
     def transform(self) -> np.ndarray:
         """(4, 4) part frame -> world frame, metres."""
@@ -86,6 +91,19 @@ class Part:
     @property
     def is_cad(self) -> bool:
         return self.file.suffix.lower() in CAD_SUFFIXES
+
+
+@dataclass(frozen=True)
+class Breadboard:
+    """A breadboard's hole grid: hole (0, 0) at ``origin_mm`` (on the board's top, world), rows along world x and
+    y every ``pitch_mm`` (25 mm metric, 25.4 mm imperial)."""
+
+    origin_mm: tuple[float, float, float]
+    pitch_mm: float = 25.0
+
+    def hole_mm(self, i: int, j: int) -> tuple[float, float, float]:
+        x0, y0, z0 = self.origin_mm
+        return (x0 + i * self.pitch_mm, y0 + j * self.pitch_mm, z0)
 
 
 @dataclass(frozen=True)
@@ -105,6 +123,8 @@ class SceneFile:
     keepouts: tuple[Keepout, ...] = ()
     placement_uncertainty_mm: float = DEFAULT_PLACEMENT_UNCERTAINTY_MM
     coacd: dict = field(default_factory=dict)
+    breadboard: "Breadboard | None" = None
+    registered: str = ""  # what the last registration written into this file said (empty: never registered)
 
     def part(self, name: str) -> Part:
         for p in self.parts:
@@ -154,7 +174,7 @@ def _only(table: dict, allowed: set[str], where: str) -> None:
 def _feature(raw, where: str) -> Feature:
     if not isinstance(raw, dict):
         raise SceneFileError(f"{where} must be a table")
-    _only(raw, {"name", "kind", "point_mm", "normal", "touches", "spread_mm"}, where)
+    _only(raw, {"name", "kind", "point_mm", "normal", "touches", "spread_mm", "radius_mm"}, where)
     kind = raw.get("kind", "plane")
     if kind not in FEATURE_KINDS:
         raise SceneFileError(f"{where}.kind must be one of {', '.join(FEATURE_KINDS)}, got {kind!r}")
@@ -170,16 +190,34 @@ def _feature(raw, where: str) -> Feature:
     spread = raw.get("spread_mm", 4.0)
     if not isinstance(spread, (int, float)) or isinstance(spread, bool) or not 0 <= spread <= 50:
         raise SceneFileError(f"{where}.spread_mm must be 0..50 mm, got {spread!r}")
+    radius = raw.get("radius_mm", 0.0)
+    if kind == "cylinder" and (not isinstance(radius, (int, float)) or isinstance(radius, bool)
+                               or not 0.5 <= radius <= 500):
+        raise SceneFileError(f"{where}: a cylinder needs radius_mm = 0.5..500, got {radius!r}")
     name = str(raw.get("name", where))
     return Feature(name, kind, point, tuple(float(v) for v in normal / np.linalg.norm(normal)), touches,
-                   float(spread))
+                   float(spread), float(radius) if kind == "cylinder" else 0.0)
 
 
-def _part(raw, k: int, folder: Path, names: set[str]) -> Part:
+def _on_hole(raw, pose, board: Breadboard | None, where: str):
+    """(world pose, hole, hole origin): a part with ``hole = [i, j]`` is placed relative to that hole."""
+    if "hole" not in raw:
+        return pose, None, None
+    hole = raw["hole"]
+    if not (isinstance(hole, list) and len(hole) == 2 and all(isinstance(v, int) and not isinstance(v, bool)
+                                                              and abs(v) <= 200 for v in hole)):
+        raise SceneFileError(f"{where}.hole must be two whole numbers [i, j] (a breadboard hole), got {hole!r}")
+    if board is None:
+        raise SceneFileError(f"{where}.hole needs a [breadboard] table (origin_mm, pitch_mm)")
+    origin = board.hole_mm(*hole)
+    return tuple(o + v for o, v in zip(origin, pose[:3])) + tuple(pose[3:]), tuple(hole), origin
+
+
+def _part(raw, k: int, folder: Path, names: set[str], board: Breadboard | None = None) -> Part:
     where = f"part {k + 1}"
     if not isinstance(raw, dict):
         raise SceneFileError(f"{where} must be a table ([[part]])")
-    _only(raw, {"file", "units", "pose_mm_deg", "name", "color", "feature"}, where)
+    _only(raw, {"file", "units", "pose_mm_deg", "name", "color", "feature", "hole"}, where)
     if not isinstance(raw.get("file"), str) or not raw["file"].strip():
         raise SceneFileError(f"{where} needs file = \"PATH\" (a .step/.stp or a mesh: "
                              f"{', '.join(MESH_SUFFIXES)})")
@@ -210,7 +248,8 @@ def _part(raw, k: int, folder: Path, names: set[str]) -> Part:
     if not isinstance(features, list):
         raise SceneFileError(f"{where}.feature must be an array of tables ([[part.feature]])")
     feats = tuple(_feature(f, f"{where} ({name}) feature {j + 1}") for j, f in enumerate(features))
-    return Part(name, file, pose, units, color, feats, raw["file"])
+    pose, hole, origin = _on_hole(raw, pose, board, where)
+    return Part(name, file, pose, units, color, feats, raw["file"], hole, origin)
 
 
 def _keepout(raw, k: int) -> Keepout:
@@ -229,11 +268,12 @@ def read_scene_file(path: Path | str) -> SceneFile:
     """A scene file, validated: every problem is one :class:`SceneFileError` line naming the key."""
     path = Path(path).expanduser().resolve()
     raw = read_toml(path, "scene file", SceneFileError)
-    _only(raw, {"scene", "sample", "part", "keepout", "coacd"}, path.name)
+    _only(raw, {"scene", "sample", "part", "keepout", "coacd", "breadboard"}, path.name)
     head = raw.get("scene", {})
     if not isinstance(head, dict):
         raise SceneFileError(f"{path.name}: [scene] must be a table")
-    _only(head, {"name", "description", "placement_uncertainty_mm"}, f"{path.name} [scene]")
+    _only(head, {"name", "description", "placement_uncertainty_mm", "registered"}, f"{path.name} [scene]")
+    board = _breadboard(raw.get("breadboard"), path.name)
     unc = head.get("placement_uncertainty_mm", DEFAULT_PLACEMENT_UNCERTAINTY_MM)
     if not isinstance(unc, (int, float)) or isinstance(unc, bool) or not 0 <= unc <= 50:
         raise SceneFileError(f"{path.name}: placement_uncertainty_mm must be 0..50 mm, got {unc!r}")
@@ -249,7 +289,7 @@ def read_scene_file(path: Path | str) -> SceneFile:
         raise SceneFileError(f"{path.name} lists no parts: add [[part]] tables (file, pose_mm_deg)")
     parts: list[Part] = []
     for k, p in enumerate(parts_raw):
-        parts.append(_part(p, k, path.parent, {q.name for q in parts}))
+        parts.append(_part(p, k, path.parent, {q.name for q in parts}, board))
     keepouts = raw.get("keepout", [])
     if not isinstance(keepouts, list):
         raise SceneFileError(f"{path.name}: keepout must be an array of tables ([[keepout]])")
@@ -260,7 +300,22 @@ def read_scene_file(path: Path | str) -> SceneFile:
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name):
         raise SceneFileError(f"{path.name}: [scene] name must be 1-64 letters, digits, '-' or '_', got {name!r}")
     return SceneFile(path, name, str(head.get("description", f"scene {name}")), sample_mm, tuple(parts),
-                     tuple(_keepout(k, i) for i, k in enumerate(keepouts)), float(unc), dict(coacd))
+                     tuple(_keepout(k, i) for i, k in enumerate(keepouts)), float(unc), dict(coacd), board,
+                     str(head.get("registered", "")))
+
+
+def _breadboard(raw, where: str) -> Breadboard | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise SceneFileError(f"{where}: [breadboard] must be a table")
+    _only(raw, {"origin_mm", "pitch_mm"}, f"{where} [breadboard]")
+    origin = _numbers(raw.get("origin_mm"), 3, f"{where} [breadboard] origin_mm", MAX_EXTENT_MM)
+    pitch = raw.get("pitch_mm", 25.0)
+    if not isinstance(pitch, (int, float)) or isinstance(pitch, bool) or not 5 <= pitch <= 100:
+        raise SceneFileError(f"{where} [breadboard] pitch_mm must be 5..100 mm (25 metric, 25.4 imperial), "
+                             f"got {pitch!r}")
+    return Breadboard(origin, float(pitch))
 
 
 # --- writing ---------------------------------------------------------------------------------------------------
@@ -272,22 +327,34 @@ def _value(v) -> str:
 def _feature_lines(f: Feature) -> list[str]:
     lines = ["", "  [[part.feature]]", f"  name = {_value(f.name)}", f"  kind = {_value(f.kind)}",
              f"  point_mm = {_value(list(f.point_mm))}"]
-    if f.kind == "plane":
+    if f.kind != "point":
         lines += [f"  normal = {_value(list(f.normal))}", f"  touches = {f.touches}",
                   f"  spread_mm = {_value(f.spread_mm)}"]
+    if f.kind == "cylinder":
+        lines.append(f"  radius_mm = {_value(f.radius_mm)}")
     return lines
 
 
 def scene_file_text(scene: SceneFile) -> str:
     """The TOML of ``scene`` (what ``scene add``, ``scene move`` and ``register --write`` write)."""
     lines = [WRITTEN_MARK, "[scene]", f"name = {_value(scene.name)}", f"description = {_value(scene.description)}",
-             f"placement_uncertainty_mm = {_value(scene.placement_uncertainty_mm)}", "", "[sample]",
-             f"position_mm = {_value(list(scene.sample_mm))}"]
+             f"placement_uncertainty_mm = {_value(scene.placement_uncertainty_mm)}"]
+    if scene.registered:
+        lines.append(f"registered = {_value(scene.registered)}")
+    lines += ["", "[sample]", f"position_mm = {_value(list(scene.sample_mm))}"]
+    if scene.breadboard:
+        lines += ["", "[breadboard]", f"origin_mm = {_value(list(scene.breadboard.origin_mm))}",
+                  f"pitch_mm = {_value(scene.breadboard.pitch_mm)}"]
     if scene.coacd:
         lines += ["", "[coacd]"] + [f"{k} = {_value(v)}" for k, v in sorted(scene.coacd.items())]
     for p in scene.parts:
-        lines += ["", "[[part]]", f"name = {_value(p.name)}", f"file = {_value(p.source or str(p.file))}",
-                  f"pose_mm_deg = {_value(list(p.pose_mm_deg))}"]
+        pose = list(p.pose_mm_deg)
+        if p.hole is not None:  # written back relative to its hole
+            pose = [v - o for v, o in zip(pose[:3], p.hole_origin_mm)] + pose[3:]
+        lines += ["", "[[part]]", f"name = {_value(p.name)}", f"file = {_value(p.source or str(p.file))}"]
+        if p.hole is not None:
+            lines.append(f"hole = {_value(list(p.hole))}")
+        lines.append(f"pose_mm_deg = {_value(pose)}")
         if p.units:
             lines.append(f"units = {_value(p.units)}")
         if p.color:
@@ -328,7 +395,9 @@ def moved_scene(scene: SceneFile, correction: np.ndarray, placement_uncertainty_
     """``scene`` with its whole apparatus (parts, sample, keep-outs) moved by ``correction`` (4, 4, world -> world,
     m): what a registration writes back, and the true apparatus of a rehearsal. A keep-out box becomes the
     axis-aligned box around its moved corners."""
-    parts = tuple(replace(p, pose_mm_deg=_pose_of(correction @ p.transform())) for p in scene.parts)
+    # A moved part is no longer on the file's hole grid (the board moved with it): its pose is written absolute.
+    parts = tuple(replace(p, pose_mm_deg=_pose_of(correction @ p.transform()), hole=None, hole_origin_mm=None)
+                  for p in scene.parts)
     sample = correction[:3, :3] @ (np.asarray(scene.sample_mm) * 1e-3) + correction[:3, 3]
     keepouts = []
     for k in scene.keepouts:
@@ -338,4 +407,4 @@ def moved_scene(scene: SceneFile, correction: np.ndarray, placement_uncertainty_
         keepouts.append(replace(k, min_mm=tuple(moved.min(0)), max_mm=tuple(moved.max(0))))
     unc = scene.placement_uncertainty_mm if placement_uncertainty_mm is None else placement_uncertainty_mm
     return replace(scene, parts=parts, sample_mm=tuple(float(v) for v in sample * 1e3), keepouts=tuple(keepouts),
-                   placement_uncertainty_mm=float(unc))
+                   placement_uncertainty_mm=float(unc), breadboard=None)
