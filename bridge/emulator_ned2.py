@@ -119,6 +119,7 @@ class Ned2Emulator:
     def __init__(self, setup=None, host: str = "127.0.0.1", port: int = 40001, state_port: int | None = None,
                  time_scale: float = 1.0, idle_timeout_s: float = IDLE_TIMEOUT_S, fault_injection: bool = False):
         self.sim = SimRobot(setup, time_scale=time_scale)
+        self.trajectories: list[list] = []  # every EXECUTE_TRAJECTORY's via points (rad), for tests and logs
         self.fault_injection = fault_injection
         self.host, self.port, self.state_port = host, port, state_port
         self.idle_timeout_s = idle_timeout_s
@@ -273,6 +274,28 @@ class Ned2Emulator:
             stall, self._stall_s = self._stall_s, 0.0
             time.sleep(stall)
         self.sim.move_joints(q, self.velocity_percent / 100)
+        return []
+
+    def _cmd_execute_trajectory(self, positions, dist_smoothing=0.0):
+        """pyniryo's ``execute_trajectory``: JOINTS positions only, each checked like a move's target, the
+        smoothing distance a number in 0..0.05; the arm goes through every via point (time-optimal straight legs
+        at the velocity setting: the emulator does not blend, whatever the smoothing)."""
+        from twin.bench.ned2 import ACCELERATION_LIMITS, VELOCITY_LIMITS
+        from twin.planning.smoothing import polyline_time_optimal
+
+        if not isinstance(positions, list) or not 1 <= len(positions) <= 1000:
+            raise ValueError("a trajectory is a list of 1..1000 positions")
+        if any(not isinstance(p, dict) or p.get("obj_type") != "JOINTS" for p in positions):
+            raise ValueError("this emulator executes trajectories of JOINTS positions only")
+        if not (isinstance(dist_smoothing, (int, float)) and not isinstance(dist_smoothing, bool)
+                and 0 <= dist_smoothing <= 0.05):
+            raise ValueError(f"dist_smoothing must be a number in 0..0.05, got {dist_smoothing!r:.40}")
+        via = [_joints([p.get(f"joint_{i}") for i in range(6)], f"trajectory position {k}")
+               for k, p in enumerate(positions)]
+        self.trajectories.append([q.tolist() for q in via])
+        speed = self.velocity_percent / 100
+        self.sim.execute_trajectory(polyline_time_optimal(np.vstack([self.sim.joints(), *via]),
+                                                          VELOCITY_LIMITS * speed, ACCELERATION_LIMITS * speed))
         return []
 
     def _cmd_get_collision_detected(self):

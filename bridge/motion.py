@@ -62,6 +62,21 @@ def send(robot, via, speed: float, *, stop: threading.Event | None = None, where
             raise MotionStopped(f"the robot's collision flag rose {where}".rstrip())
 
 
+def send_smooth(robot, gate, path, speed: float, *, where: str = "") -> str:
+    """A validated polyline ``path`` (M, 6; from where the arm is) as one time-optimal motion
+    (``twin.planning.smoothing.smooth_segment``), the curve checked whole by the gate before it is sent; the
+    kind of motion made ("straight", "spline" or "stops")."""
+    from twin.bench.ned2 import ACCELERATION_LIMITS, VELOCITY_LIMITS
+    from twin.planning.smoothing import smooth_segment
+
+    trajectory, kind = smooth_segment(gate.checker, path, VELOCITY_LIMITS * speed, ACCELERATION_LIMITS * speed)
+    gate.check_trajectory(trajectory, speed, where)
+    robot.execute_trajectory(trajectory, speed)
+    if robot.collision_detected():
+        raise MotionStopped(f"the robot's collision flag rose {where}".rstrip())
+    return kind
+
+
 SAG_GOAL_DEG, SAG_GOAL_T = 0.05, 0.005e-3  # the sag correction stops when the predicted field is this close
 SAG_ITERATIONS = 4
 

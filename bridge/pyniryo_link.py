@@ -85,14 +85,32 @@ class PyNiryoLink(RobotLink):
     def joints(self) -> np.ndarray:
         return checked_joints(self._call(self._robot.get_joints), f"the robot at {self.host}:{self.port}")
 
-    def move_joints(self, q, speed: float = 1.0) -> None:
+    supports_trajectories = True
+
+    def execute_trajectory(self, trajectory, speed: float = 1.0) -> None:
+        """pyniryo's ``execute_trajectory``: the trajectory's validated via points as one command with no smoothing
+        (``dist_smoothing = 0``: the robot's planner passes through every via point, so the executed path is the
+        validated polyline; the robot times it at ``speed`` of its maximum velocity)."""
         from pyniryo import JointsPosition
 
-        q = np.asarray(q, float)
+        via = np.asarray(trajectory.via, float)
+        self._set_velocity(speed)
+        expected = float(np.sum(np.max(np.abs(np.diff(via, axis=0)) / (VELOCITY_LIMITS * speed), axis=1)))
+        self._call(self._robot.execute_trajectory, [JointsPosition(*q.tolist()) for q in via[1:]], 0.0,
+                   timeout_s=5 + 4 * expected)
+        self._q_last = via[-1]
+
+    def _set_velocity(self, speed: float) -> None:
         percent = int(np.clip(round(speed * 100), 1, 100))
         if percent != self._velocity:
             self._call(self._robot.set_arm_max_velocity, percent)
             self._velocity = percent
+
+    def move_joints(self, q, speed: float = 1.0) -> None:
+        from pyniryo import JointsPosition
+
+        q = np.asarray(q, float)
+        self._set_velocity(speed)
         start = self._q_last if self._q_last is not None else self.joints()
         expected = float(np.max(np.abs(q - start) / (VELOCITY_LIMITS * speed)))
         self._call(self._robot.move, JointsPosition(*q.tolist()), timeout_s=5 + 4 * expected)

@@ -52,6 +52,14 @@ class RobotLink(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
+    supports_trajectories = False  # True where execute_trajectory follows a timed trajectory as one motion
+
+    def execute_trajectory(self, trajectory, speed: float = 1.0) -> None:
+        """Follow a validated, timed trajectory as one motion (backends that can; the bridge asks
+        ``supports_trajectories`` first and otherwise sends the via points one by one). An arm whose own planner
+        times the motion gets the trajectory's validated via points and ``speed``."""
+        raise RobotError(f"the {self.name} link does not execute trajectories")
+
     def settle(self, seconds: float) -> None:
         """Wait for the arm to come to rest after a move (the bridge reads the Hall sensor after it)."""
         time.sleep(seconds)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.hall import HallError
-from bridge.motion import correct_sag, gated_path, send
+from bridge.motion import correct_sag, gated_path, send, send_smooth
 from bridge.robot import ConnectionLost, RobotError
 from bridge.runlog import LOG_NAME, RunLog, RunLogError, check_new_log, check_resumable, completed_waypoints
 from bridge.safety import SafetyGate
@@ -61,6 +61,7 @@ class Tolerances:
     hall_samples: int = 8
     refine: bool = False  # finish each waypoint that has a target in closed loop from the Hall reading
     sag_correction: bool = True  # command each waypoint again by what the servos fell short of it under the tool
+    motion: str = "stops"  # "smooth": each segment as one time-optimal motion where the arm executes trajectories
 
 
 @dataclass
@@ -183,7 +184,12 @@ def _stop(robot) -> None:
 
 def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_waypoint) -> None:
     where = f"on the way to waypoint {w.index} ({w.label})"
-    send(robot, _checked_segment(plan, w, robot.joints(), gate, speed, tol, log, where), speed, where=where)
+    q_now = robot.joints()
+    via = _checked_segment(plan, w, q_now, gate, speed, tol, log, where)
+    if tol.motion == "smooth" and robot.supports_trajectories and len(via):
+        send_smooth(robot, gate, np.vstack([q_now, via]), speed, where=where)
+    else:
+        send(robot, via, speed, where=where)
     robot.settle(tol.settle_s)
     q_cmd = w.q
     if tol.sag_correction:

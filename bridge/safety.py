@@ -165,6 +165,33 @@ class SafetyGate:
                              f"{np.degrees(q).round(1).tolist()} deg: {others[0].geom1} / {others[0].geom2}")
         return path[1:]
 
+    def check_trajectory(self, trajectory, speed: float, where: str = "") -> None:
+        """A timed trajectory (``twin.planning.smoothing``) sent as one motion, or UnsafeMotion: sampled densely
+        (no joint more than about ``DENSE_STEP_RAD`` between samples), every sample finite, inside the joint
+        ranges less the margin and free at the margin, and no joint faster than ``speed`` of its limit."""
+        from twin.bench.ned2 import VELOCITY_LIMITS
+        from twin.planning.smoothing import dense_times
+
+        prefix = f"{where}: " if where else ""
+        T = float(trajectory.duration_s)
+        if not (np.isfinite(T) and 0 <= T <= 3600):
+            self._refuse(f"{prefix}a trajectory of {T!r} s is not a motion")
+        t = dense_times(trajectory)
+        Q = np.asarray(trajectory.sample(t), float)
+        if Q.ndim != 2 or Q.shape[1] != 6 or not np.all(np.isfinite(Q)):
+            self._refuse(f"{prefix}the trajectory's samples are not finite six-joint vectors")
+        self._check_speed_and_limits(Q, speed, prefix)
+        if len(t) > 1:
+            v = np.abs(np.diff(Q, axis=0)) / np.diff(t)[:, None]
+            fast = v > VELOCITY_LIMITS * speed * 1.05  # 5 %: the finite differences of a curved path
+            if fast.any():
+                k, j = np.argwhere(fast)[0]
+                self._refuse(f"{prefix}joint_{j + 1} would move at {v[k, j]:.2f} rad/s, above {speed:g} of its limit")
+        for q in Q:
+            if not self.checker.is_free(q):
+                self._refuse(f"{prefix}the trajectory collides at {np.degrees(q).round(1).tolist()} deg: "
+                             f"{self.checker.check(q).summary()}")
+
     def _check_speed_and_limits(self, path: np.ndarray, speed, prefix: str) -> None:
         if not (isinstance(speed, (int, float)) and np.isfinite(speed) and 0 < speed <= self.speed_cap):
             self._refuse(f"{prefix}speed {speed!r} of the maximum is outside (0, {self.speed_cap:g}] (the velocity cap)")

@@ -50,6 +50,7 @@ class SimRobot(RobotLink):
         self._collision = False
         self.calibrated = False
         self.max_tracking_error = 0.0
+        self.unfree_samples = 0
         self.sim_time_s = 0.0  # simulated seconds the arm has spent moving and settling
         self.joint_noise_rad = float(joint_noise_rad)
         self._rng = np.random.default_rng(seed)
@@ -77,6 +78,13 @@ class SimRobot(RobotLink):
     def move_joints(self, q, speed: float = 1.0) -> None:
         """Move to q (blocking) along the rest-to-rest profile; RobotError when the move cannot start or is
         stopped before its end (by ``stop()`` or the collision detection)."""
+        q = self._checked_target(q)
+        if not (0 < speed <= 1):
+            raise RobotError(f"speed must be in (0, 1], got {speed}")
+        self._run(time_parameterize(np.stack([self.joints(), q]), VELOCITY_LIMITS * speed,
+                                    ACCELERATION_LIMITS * speed))
+
+    def _checked_target(self, q) -> np.ndarray:
         q = np.asarray(q, float)
         if q.shape != (6,) or not np.all(np.isfinite(q)):
             raise RobotError(f"joint target must be six finite angles, got {q.tolist()!r:.120}")
@@ -85,16 +93,31 @@ class SimRobot(RobotLink):
             j = int(np.flatnonzero(outside)[0])
             raise RobotError(f"joint_{j + 1} target {q[j]:.4f} rad is outside its range "
                              f"[{self._range[j, 0]:.4f}, {self._range[j, 1]:.4f}] rad")
-        if not (0 < speed <= 1):
-            raise RobotError(f"speed must be in (0, 1], got {speed}")
+        return q
+
+    supports_trajectories = True
+
+    def execute_trajectory(self, trajectory, speed: float = 1.0) -> None:
+        """Follow a timed trajectory (``duration_s``, ``sample(t)``; ``twin.planning.smoothing``) as one motion,
+        from where the arm is; RobotError as ``move_joints``."""
+        T = float(trajectory.duration_s)
+        if not (np.isfinite(T) and 0 <= T <= 3600):
+            raise RobotError(f"a trajectory of {T!r} s is not a motion")
+        for q in trajectory.sample(np.linspace(0, T, 50)):
+            self._checked_target(q)
+        start = trajectory.sample([0.0])[0]
+        if np.max(np.abs(start - self.joints())) > 1e-3:
+            raise RobotError(f"the trajectory starts {np.degrees(np.max(np.abs(start - self.joints()))):.2f} deg "
+                             f"from where the arm is")
+        self._run(trajectory)
+
+    def _run(self, traj) -> None:
         if self._learning:
             raise RobotError("the arm is in learning mode (torque off): it cannot move")
         if self._collision:
             raise RobotError("a collision was detected: clear it before moving")
         self._stop.clear()
-        start = self.joints()
         self._start_depth = min(0.0, self._penetration())
-        traj = time_parameterize(np.stack([start, q]), VELOCITY_LIMITS * speed, ACCELERATION_LIMITS * speed)
         self._follow(traj)
         if self.joint_noise_rad:
             self._hidden = self._rng.normal(0.0, self.joint_noise_rad, 6)
@@ -126,6 +149,7 @@ class SimRobot(RobotLink):
                     q = self.data.qpos[self._adr]
                     self.max_tracking_error = max(self.max_tracking_error, float(np.max(np.abs(q - target))))
                     if not self.checker.is_free(q):
+                        self.unfree_samples += 1  # inside the margin while moving (a benchmark counts these)
                         self._check_real_contact()
             if self.time_scale > 0:
                 ahead = (k + 1) * dt * self.time_scale - (time.perf_counter() - t_wall)

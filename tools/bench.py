@@ -724,14 +724,16 @@ def budget(runs: int = 30) -> dict:
 
 def motion(step_deg: float = 10.0, field_mT: float = 5.0) -> dict:
     """Arm time of the 10-degree octant at 5 mT (``magtwin design --method auto``'s targets), run on the simulated
-    arm: ``rest_to_rest_arm_s`` in the grid's meander (the paper's order, before the least-time tour),
-    ``arm_s`` in the least-time order (``plan_sequence(order="tour")``). Both stop at every via point
-    (rest-to-rest trapezoids; smooth trajectories are not built yet) and count moving and settling, not the
-    measurement's dwell; both plans pass the safety gate's dense check before they run."""
+    arm: ``rest_to_rest_arm_s`` in the grid's meander (the paper's order) stopping at every via point (the
+    bridge's rest-to-rest moves), ``arm_s`` in the least-time order (``plan_sequence(order="tour")``) with each
+    segment one time-optimal motion (``Tolerances(motion="smooth")``, ``twin.planning.smoothing``). Both count
+    moving and settling, not the measurement's dwell, under the same speed cap; both plans pass the safety
+    gate's dense check before they run, and every smooth curve is checked densely again before it is sent.
+    ``unfree_samples``: how often the simulated arm, sampled every 25 physics steps, was inside the margin."""
     import tempfile
 
     from bridge.hall import SimHall
-    from bridge.run import execute_plan
+    from bridge.run import Tolerances, execute_plan
     from bridge.sim_robot import SimRobot
     from twin import Setup, Twin
     from twin.planning.sequence import plan_sequence
@@ -745,11 +747,15 @@ def motion(step_deg: float = 10.0, field_mT: float = 5.0) -> dict:
             twin = Twin(Setup(scene=scene))
             stops = run_design(twin, field_mT * 1e-3, ay, az, ("axis",), workers=None).stops()
             entry = {}
-            for key, order in (("rest_to_rest_arm_s", "given"), ("arm_s", "tour")):
+            for key, order, how in (("rest_to_rest_arm_s", "given", "stops"), ("arm_s", "tour", "smooth")):
                 plan = plan_sequence(twin, stops, order=order)
                 robot = SimRobot(twin.setup)
-                execute_plan(plan, twin, robot, SimHall(twin, robot), Path(tmp) / f"{scene}_{order}")
+                t0 = time.perf_counter()
+                execute_plan(plan, twin, robot, SimHall(twin, robot), Path(tmp) / f"{scene}_{order}",
+                             tolerances=Tolerances(motion=how))
                 entry[key], entry["targets"] = robot.sim_time_s, plan.n_targets
+                entry[f"{key}_unfree_samples"] = robot.unfree_samples
+                entry[f"{key}_wall_s"] = time.perf_counter() - t0
             entry["ratio"] = entry["arm_s"] / entry["rest_to_rest_arm_s"]
             out[scene] = entry
     return out

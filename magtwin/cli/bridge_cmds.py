@@ -39,6 +39,10 @@ def add_commands(sub) -> None:
     p.add_argument("--refine", action="store_true",
                    help="finish each waypoint with a field target in closed loop from the Hall reading (a Hall "
                         "sensor at the sample; docs/calibration.md section 7)")
+    p.add_argument("--motion", choices=["smooth", "stops"], default="smooth",
+                   help="smooth: each segment one time-optimal motion, the arm stopping only at waypoints, where the "
+                        "arm executes trajectories (the simulated one; others fall back to stops); stops: a "
+                        "rest-to-rest move per via point (default smooth; docs/planning.md section 8)")
     add_rerun(p)
     add_json(p)
     p.set_defaults(func=cmd_run)
@@ -87,7 +91,7 @@ def cmd_emulate_hall(args) -> int:
 def cmd_run(args) -> int:
     return emit(args, _jobs().run(setup_from_args(args), args.plan, robot=args.robot, client=args.client,
                                   hall=args.hall, out=args.out, resume=args.resume, speed=args.speed, rerun=args.rerun,
-                                  refine=args.refine))
+                                  refine=args.refine, motion=args.motion))
 
 
 def cmd_teach(args) -> int:

@@ -116,9 +116,10 @@ def emulate_hall(setup, *, robot_state="127.0.0.1:40011", link=None) -> JobResul
 
 
 def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, resume=False, speed=0.3,
-        rerun=None, refine=False) -> JobResult:
+        rerun=None, refine=False, motion="stops") -> JobResult:
     """A plan on the sim, an emulated or the real arm; exit status 3 when it stopped safely before the end.
-    ``refine``: each waypoint with a field target finished in closed loop from the Hall reading."""
+    ``refine``: each waypoint with a field target finished in closed loop from the Hall reading; ``motion``:
+    "smooth" for one time-optimal motion per segment where the arm executes trajectories."""
     plan = Plan.load(plan_file)
     twin = Twin(setup)
     gate = SafetyGate(twin)
@@ -131,7 +132,7 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
         if refine and sensor is None:
             raise ConfigError("--refine corrects each pose from the Hall reading: give a Hall sensor (--hall)")
         result = execute_plan(plan, twin, robot_link, sensor, out, resume=resume, speed=speed, gate=gate,
-                              on_waypoint=on_waypoint, tolerances=Tolerances(refine=refine), prepared=prepared)
+                              on_waypoint=on_waypoint, tolerances=Tolerances(refine=refine, motion=motion), prepared=prepared)
     finally:
         robot_link.close()
         if recorder:
