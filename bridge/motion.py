@@ -65,10 +65,15 @@ def send(robot, via, speed: float, *, stop: threading.Event | None = None, where
 def send_smooth(robot, gate, path, speed: float, *, where: str = "") -> str:
     """A validated polyline ``path`` (M, 6; from where the arm is) as one time-optimal motion
     (``twin.planning.smoothing.smooth_segment``), the curve checked whole by the gate before it is sent; the
-    kind of motion made ("straight", "spline" or "stops")."""
+    kind of motion made ("straight", "spline" or "stops"). A path that starts inside the margin (an escape, which
+    the gate passed on its own terms) goes via point by via point."""
     from twin.bench.ned2 import ACCELERATION_LIMITS, VELOCITY_LIMITS
     from twin.planning.smoothing import smooth_segment
 
+    path = np.atleast_2d(np.asarray(path, float))
+    if not gate.checker.is_free(path[0]):  # it begins with a gated escape out of the margin: via point by via point
+        send(robot, path[1:], speed, where=where)
+        return "stops"
     trajectory, kind = smooth_segment(gate.checker, path, VELOCITY_LIMITS * speed, ACCELERATION_LIMITS * speed)
     gate.check_trajectory(trajectory, speed, where)
     robot.execute_trajectory(trajectory, speed)
@@ -82,15 +87,17 @@ SAG_ITERATIONS = 4
 
 
 def correct_sag(twin, robot, gate, q_target, B_target_T, speed: float, *, stop: threading.Event | None = None,
-                settle_s: float = 0.0, log=None) -> np.ndarray:
+                settle_s: float = 0.0, log=None, q_commanded=None) -> np.ndarray:
     """Servos under the tool's weight stop short of their command: command the target plus what they fell
     short by, until the field the twin predicts at the measured joints is within SAG_GOAL of ``B_target_T``
     (or SAG_ITERATIONS). Each command passes the gate; a pose at the edge of the margin takes as much of the
-    correction as the gate allows (then the log says so). Returns the last command."""
+    correction as the gate allows (then the log says so). ``q_commanded``: what the arm was last commanded
+    (default the target; a move that already carried a sag feed-forward says so). Returns the last command."""
     from twin.core.rotations import angle_between
 
     q_target, B_target = np.asarray(q_target, float), np.asarray(B_target_T, float)
-    q_cmd, q = q_target, robot.joints()
+    q_cmd = q_target if q_commanded is None else np.asarray(q_commanded, float)
+    q = robot.joints()
     for _ in range(SAG_ITERATIONS):
         B = twin.state(q).B_sensor
         if (np.degrees(angle_between(B, B_target)) <= SAG_GOAL_DEG

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.connect import calibrated_hall, connect_hall, connect_robot
-from bridge.motion import correct_sag, gated_path, send
+from bridge.motion import MotionStopped, correct_sag, gated_path, send, send_smooth
 from bridge.refine import refine_with_hall
 from bridge.run import Tolerances, failed_check, stop_record
 from bridge.runlog import LOG_NAME, RunLog, check_new_log
@@ -54,6 +54,7 @@ from twin.planning.plans import setup_fingerprint
 FRAMES = ("sensor", "world", "nv")
 ANGLE_TOL_DEG = 0.5  # what set_field promises at the measured configuration (the design tolerance)
 MAGNITUDE_TOL_T = 0.05e-3
+FEED_FORWARD_RANGE_RAD = 0.3  # the last pose's sag predicts a pose this near (per joint) well enough
 SAG_ROOM_M = 2e-3  # clearance beyond the margin a pose needs for the sag correction (~1 mrad over ~0.5 m)
 HALL_SAMPLES = 8
 
@@ -160,6 +161,9 @@ class VectorMagnet:
     prefer : {"clearance", "travel"}
         Among free poses with room for the sag correction: the design's balance of clearance and joint travel, or
         the least travel (small, fast moves when following a moving target).
+    motion : {"smooth", "stops"}
+        Each move as one time-optimal motion where the arm executes trajectories (``docs/planning.md`` section
+        8), with the last pose's sag fed forward into the command; or a rest-to-rest move per via point.
 
     Attributes
     ----------
@@ -180,7 +184,8 @@ class VectorMagnet:
     """
 
     def __init__(self, robot="sim", scene: str | None = None, calibration=None, hall=None, *, client: str = "pyniryo",
-                 setup=None, speed: float = 0.3, log_dir=None, method: str = "auto", prefer: str = "clearance"):
+                 setup=None, speed: float = 0.3, log_dir=None, method: str = "auto", prefer: str = "clearance",
+                 motion: str = "smooth"):
         self.setup = _setup(scene, setup, calibration)
         self.twin = Twin(self.setup)
         self.designer = FieldDesigner(self.twin)
@@ -189,7 +194,11 @@ class VectorMagnet:
             raise ConfigError(f"speed must be in (0, {self.gate.speed_cap:g}] of the arm's maximum, got {speed!r}")
         if prefer not in ("clearance", "travel"):
             raise ConfigError(f"prefer must be 'clearance' or 'travel', got {prefer!r}")
-        self.speed, self.method, self.prefer, self.tolerances = speed, method, prefer, Tolerances()
+        if motion not in ("smooth", "stops"):
+            raise ConfigError(f"motion must be 'smooth' or 'stops', got {motion!r}")
+        self.speed, self.method, self.prefer = speed, method, prefer
+        self.tolerances = Tolerances(motion=motion)
+        self._sag = np.zeros(6)  # what the servos fell short of the last command by, at rest (rad)
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._worker: _Worker | None = None
         self._nv_rotation: np.ndarray | None = None
@@ -370,8 +379,8 @@ class VectorMagnet:
                          "B_target_mT": (B_sensor * 1e3).round(6).tolist(), "q_design": design.q.tolist()})
         finish = None
         try:
-            self._move(design.q, f"field {index}")
-            q_cmd = self._correct_sag(design.q, B_sensor)
+            q_sent = self._move(design.q, f"field {index}", feed_forward=True)
+            q_cmd = self._correct_sag(design.q, B_sensor, q_commanded=q_sent)
             if refine:
                 finish = refine_with_hall(self.twin, self.robot, self.hall, self.gate, q_cmd, B_sensor, self.speed,
                                           stop=self._stop, settle_s=self.tolerances.settle_s, log=self.log)
@@ -385,21 +394,37 @@ class VectorMagnet:
         return FieldResult(B_sensor, self.twin.state(self._q).B_sensor, B_meas, self._q.copy(), design.method,
                            time.perf_counter() - t0, finish)
 
-    def _move(self, q_target, label: str) -> None:
+    def _move(self, q_target, label: str, feed_forward: bool = False) -> np.ndarray:
+        """Move to ``q_target`` through the gate, as one smooth motion where the arm executes trajectories;
+        with ``feed_forward``, commanding the target plus the sag the servos showed at the last pose (a nearby
+        pose sags alike, so the arm lands on the target without a second move; ``docs/bridge.md`` section 7).
+        Returns what was commanded."""
         where = f"to {label}"
         q_now = self.robot.joints()
-        via = gated_path(self.twin, self.gate, q_now, q_target, self.speed, where=where)
-        self.log.append({"type": "move", "label": label, "from": q_now.tolist(), "to": np.asarray(q_target).tolist(),
+        q_goal = np.asarray(q_target, float)
+        near = np.max(np.abs(q_goal - q_now)) < FEED_FORWARD_RANGE_RAD
+        if feed_forward and near and self.gate.allows(q_now, (q_goal + self._sag)[None], self.speed):
+            q_goal = q_goal + self._sag
+        via = gated_path(self.twin, self.gate, q_now, q_goal, self.speed, where=where)
+        self.log.append({"type": "move", "label": label, "from": q_now.tolist(), "to": q_goal.tolist(),
                          "n_via": len(via)})
-        send(self.robot, via, self.speed, stop=self._stop, where=where)
+        if self.tolerances.motion == "smooth" and self.robot.supports_trajectories and len(via):
+            if self._stop.is_set():
+                raise MotionStopped(f"stopped on request {where}")
+            send_smooth(self.robot, self.gate, np.vstack([q_now, via]), self.speed, where=where)
+        else:
+            send(self.robot, via, self.speed, stop=self._stop, where=where)
         self.robot.settle(self.tolerances.settle_s)
         self._q = self.robot.joints()
+        return q_goal
 
-    def _correct_sag(self, q_target, B_target) -> np.ndarray:
-        """The servos' sag under the tool's weight corrected (``bridge.motion.correct_sag``); the command."""
+    def _correct_sag(self, q_target, B_target, q_commanded=None) -> np.ndarray:
+        """The servos' sag under the tool's weight corrected (``bridge.motion.correct_sag``); the command. What
+        the servos fell short by is kept for the next move's feed-forward."""
         q_cmd = correct_sag(self.twin, self.robot, self.gate, q_target, B_target, self.speed, stop=self._stop,
-                            settle_s=self.tolerances.settle_s, log=self.log)
+                            settle_s=self.tolerances.settle_s, log=self.log, q_commanded=q_commanded)
         self._q = self.robot.joints()
+        self._sag = q_cmd - self._q
         return q_cmd
 
     def _check_stop(self, index, q_cmd, B_target, reading) -> None:

@@ -80,6 +80,7 @@ class TrackBench:
     client: str = "pyniryo"
     setup_file: str = ""  # a setup .toml (e.g. magtwin place's best_setup.toml): base pose and magnet; scene wins
     calibration: str = ""  # a cal.toml applied to the twin the tracker designs with
+    motion: str = "smooth"  # the VectorMagnet's ("stops": the benchmark's rest-to-rest baseline)
 
     def __post_init__(self) -> None:
         if self.odmr_s > self.duration_s:
@@ -120,7 +121,7 @@ def run_strategies(bench: TrackBench, out: Path, log, resumed: dict | None = Non
 def _run_one(bench: TrackBench, name: str, nv, done: list, out: Path, kw: dict) -> TrackRun:
     """One strategy on a fresh arm, from the start or from the end of its logged steps."""
     with VectorMagnet(bench.robot, setup=bench.setup(), client=bench.client, speed=SPEED, prefer="travel",
-                      log_dir=next_attempt_dir(out / f"session_{name}")) as vm:
+                      log_dir=next_attempt_dir(out / f"session_{name}"), motion=bench.motion) as vm:
         odmr = SimODMR(nv, vm.robot, bench.odmr_s, bench.noise_Hz, [bench.seed + 2, len(done)] if done else bench.seed + 2)
         # where every strategy starts, before the clock: along its estimate, as strong as it goes
         set_first_reachable(vm, [kw["axis0"]], field_magnitudes(bench.field_range_T))
@@ -132,12 +133,27 @@ def _run_one(bench: TrackBench, name: str, nv, done: list, out: Path, kw: dict) 
         return refit(vm, odmr, clock=odmr, resume=done, **kw)
 
 
+def small_turn_moves(steps, max_turn_deg: float = 5.0) -> list[float]:
+    """The move times (command to the settled arm, s) of the steps whose field turned by a little (at most
+    ``max_turn_deg``, and at all) from the step before at the same magnitude (within 1 %): a tracking step."""
+    from twin.core.rotations import angle_between
+
+    out = []
+    for a, b in zip(steps[:-1], steps[1:]):
+        turn = float(np.degrees(angle_between(a.B_T, b.B_T)))
+        same = abs(np.linalg.norm(b.B_T) / np.linalg.norm(a.B_T) - 1) < 0.01
+        if 0 < turn <= max_turn_deg and same:
+            out.append(b.t_field_s - b.t_move_s)
+    return out
+
+
 def track_summary(bench: TrackBench, runs: dict) -> dict:
     """The interface keys (``mean_angle_deg``, ``p95_angle_deg``, ``hold_mean_angle_deg``,
     ``refit_mean_angle_deg``, ``cone_coverage_2sigma``) and what else a report needs."""
     track_run, a = runs["track"]
     field_mT = [float(np.linalg.norm(s.B_T) * 1e3) for s in track_run.steps]
     moves = [s.t_field_s - s.t_move_s for s in track_run.steps]
+    small = small_turn_moves(track_run.steps)
     return {"mean_angle_deg": float(a.mean()), "p95_angle_deg": float(np.percentile(a, 95)),
             "hold_mean_angle_deg": float(runs["hold"][1].mean()),
             "hold_p95_angle_deg": float(np.percentile(runs["hold"][1], 95)),
@@ -146,7 +162,9 @@ def track_summary(bench: TrackBench, runs: dict) -> dict:
             "cone_coverage_2sigma": cone_coverage(track_run),
             "improvement_over_hold": float(runs["hold"][1].mean() / a.mean()),
             "n_steps": len(track_run.steps), "field_mT_median": float(np.median(field_mT)),
-            "move_s_median": float(np.median(moves)), "scene": bench.scene,
+            "move_s_median": float(np.median(moves)),
+            "move_s_median_small_turns": float(np.median(small)) if small else None, "n_small_turns": len(small),
+            "scene": bench.scene,
             "diffusion_deg2_per_s": math.degrees(math.degrees(bench.D_rad2_per_s)), "duration_s": bench.duration_s,
             "odmr_s": bench.odmr_s, "odmr_noise_MHz": bench.noise_Hz / 1e6,
             "field_mT": [x * 1e3 for x in bench.field_range_T], "seed": bench.seed,

@@ -27,9 +27,11 @@ def test_wheel_carries_the_assets(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     for required in ("twin/assets/mjcf/ned2.xml", "twin/assets/mjcf/magnet_tool.xml", "twin/assets/scenes/free.xml",
                      "twin/assets/tools/default.toml", "magtwin/cli/__init__.py", "bridge/__init__.py",
-                     "calibration/__init__.py"):
+                     "calibration/__init__.py", "twin/assets/parts/post_holder_50.step",
+                     "twin/assets/scenes/confocal.toml", "twin/assets/scenes/confocal/stage.stl"):
         assert required in names
-    assert not any(n.endswith(".stl") for n in names)  # no Niryo mesh is shipped
+    ours = ("twin/assets/scenes/", "twin/assets/parts/")  # the scene files' parts, made by tools/ here
+    assert not any(n.endswith((".stl", ".STL", ".dae")) and not n.startswith(ours) for n in names)  # no Niryo mesh
 
 
 def test_installed_wheel_runs_away_from_the_checkout(wheel, tmp_path):

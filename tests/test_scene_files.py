@@ -74,17 +74,28 @@ def test_a_step_part_is_read_in_its_declared_unit_and_is_closed():
         assert max(load_mesh(f).extents) <= 0.100
 
 
+@pytest.fixture(scope="module")
+def built_five(tmp_path_factory):
+    """The five-part scene built once from an empty cache (both tests below read it): (folder, its cache
+    home, the build)."""
+    folder = tmp_path_factory.mktemp("five")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAGTWIN_HOME", str(folder / "home"))
+        build = build_scene(_five_part_scene(folder), folder / "out")
+    return folder, folder / "home", build
+
+
 @pytest.mark.slow
-def test_five_part_scene_builds_and_a_moved_part_is_not_decomposed_again(home):
-    path = _five_part_scene(home)
-    first = build_scene(path, home / "out")
+def test_five_part_scene_builds_and_a_moved_part_is_not_decomposed_again(built_five, monkeypatch):
+    folder, cache_home, first = built_five
+    monkeypatch.setenv("MAGTWIN_HOME", str(cache_home))
     assert sorted(first.report()["decomposed"]) == ["holder", "plate", "post", "stage"]  # holder_2: same file
-    assert (home / "out" / "scene.xml").is_file() and (home / "out" / "scene.rrd").is_file()
+    assert (folder / "out" / "scene.xml").is_file() and (folder / "out" / "scene.rrd").is_file()
     twin = Twin(Setup(scene=str(first.path)))
     np.testing.assert_allclose(twin.sensor_pos, [0.33, 0, 0.05], atol=1e-9)
-    scene = read_scene_file(path)
+    scene = read_scene_file(folder / "lab.toml")
     moved = scene.with_part(replace(scene.part("plate"), pose_mm_deg=(260, -60, 0, 0, 0, 30)))
-    second = build_scene(moved, home / "out", views=False)
+    second = build_scene(moved, folder / "out2", views=False)
     assert second.report()["decomposed"] == [] and second.seconds < first.seconds / 3
     before = {p.part.name: p.hulls for p in first.parts}
     after = {p.part.name: p.hulls for p in second.parts}
@@ -105,9 +116,8 @@ def _hull_distances(hulls, points):
 
 
 @pytest.mark.slow
-def test_collision_geometry_is_within_1_mm_of_the_source_surfaces(home):
-    build = build_scene(_five_part_scene(home), home / "out", views=False)
-    for p in build.parts:
+def test_collision_geometry_is_within_1_mm_of_the_source_surfaces(built_five):
+    for p in built_five[2].parts:
         on_source = p.surface.sample(800, seed=0)
         assert np.max(_hull_distances(p.hulls, on_source)) < 1e-3, p.part.name  # every surface is covered
         on_hulls = np.vstack([trimesh.convex.convex_hull(h).sample(200, seed=1) for h in p.hulls])

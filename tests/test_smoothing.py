@@ -1,6 +1,8 @@
 """Smooth, time-optimal motion along validated paths: the closed form against the analytic trapezoid, the
 TOPPRA-timed spline against its limits and the polyline, the curve's own dense validation, and one motion on the
 simulated arm."""
+import time
+
 import numpy as np
 import pytest
 
@@ -118,3 +120,39 @@ def test_a_plan_runs_as_trajectories_through_pyniryo_on_the_emulator(tmp_path):
                        for t in emu.trajectories)
     with pytest.raises(ValueError, match="JOINTS positions only"):
         Ned2Emulator(twin.setup, port=0, state_port=0)._cmd_execute_trajectory([{"obj_type": "POSE"}])
+
+
+@pytest.mark.slow
+def test_a_stop_mid_trajectory_is_safe_and_the_run_resumes(twin, plan3, tmp_path):
+    """The arm stopped in the middle of a smooth motion holds where it is; the log says so, and a resume with the
+    same plan goes back to the last waypoint done and finishes."""
+    import threading
+
+    from bridge.hall import SimHall
+    from bridge.run import Tolerances, execute_plan
+    from bridge.runlog import LOG_NAME, read_records
+
+    robot = SimRobot(twin.setup, time_scale=1.0)  # real time: there is a middle to stop in
+    moving = threading.Event()
+    real = robot.execute_trajectory
+
+    def execute(trajectory, speed=1.0):
+        moving.set()
+        real(trajectory, speed)
+
+    robot.execute_trajectory = execute
+    result = {}
+    worker = threading.Thread(target=lambda: result.update(r=execute_plan(
+        plan3, twin, robot, SimHall(twin, robot), tmp_path / "run", tolerances=Tolerances(motion="smooth"))))
+    worker.start()
+    assert moving.wait(60)
+    time.sleep(0.3)
+    robot.stop()
+    worker.join(120)
+    assert result["r"].stopped and "stop" in result["r"].stopped
+    records = read_records(tmp_path / "run" / LOG_NAME)
+    assert records[-1]["type"] == "stop"
+    fresh = SimRobot(twin.setup, q0=robot.joints())
+    done = execute_plan(plan3, twin, fresh, SimHall(twin, fresh), tmp_path / "run", resume=True,
+                        tolerances=Tolerances(motion="smooth"))
+    assert done.stopped is None and done.completed == plan3.n_targets

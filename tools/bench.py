@@ -758,6 +758,28 @@ def motion(step_deg: float = 10.0, field_mT: float = 5.0) -> dict:
                 entry[f"{key}_wall_s"] = time.perf_counter() - t0
             entry["ratio"] = entry["arm_s"] / entry["rest_to_rest_arm_s"]
             out[scene] = entry
+    out.update(_track_moves())
+    return out
+
+
+def _track_moves(duration_s: float = 600.0) -> dict:
+    """``motion.track_move_median_s``: over the moves of the bench's ``track`` run (confocal, D = 0.1 deg^2/s,
+    seed 0) whose field turns by at most 5 deg at unchanged |B|, the median time from the command to the
+    settled arm (sag correction included); beside it the same run with rest-to-rest moves and no sag
+    feed-forward (``VectorMagnet(motion="stops")``), the baseline."""
+    import tempfile
+
+    from magtwin.track_bench import TrackBench, track_job
+
+    out = {}
+    for key, motion in (("track_move_median_s", "smooth"), ("track_move_median_s_stops", "stops")):
+        bench = TrackBench("confocal", math.radians(math.radians(0.1)), duration_s, motion=motion)
+        with tempfile.TemporaryDirectory() as tmp:
+            s = track_job(bench, Path(tmp) / "track").summary
+        out[key] = s["move_s_median_small_turns"]
+        out[f"{key}_n_moves"] = s["n_small_turns"]
+        out[f"{key}_track_mean_angle_deg"] = s["mean_angle_deg"]
+        out[f"{key}_improvement_over_hold"] = s["improvement_over_hold"]
     return out
 
 
