@@ -27,12 +27,17 @@ def gated_path(twin, gate, q_now, q_target, speed: float, *, planner: str = DEFA
         return np.zeros((0, 6))
     escape = escape_via(twin, gate, q_now, speed, where) if not gate.checker.is_free(q_now) else np.zeros((0, 6))
     q_from = escape[-1] if len(escape) else q_now
-    result = plan_path(gate.checker, twin.planning_range, q_from, q_target, planner, timeout_s)
-    if not result.ok:
-        raise MotionStopped(f"cannot plan a path {where}: {result.reason}")
-    return np.vstack([escape, gate.check(q_from, densify(result.path, PLAN_STEP_RAD)[1:], speed, where=where)])
+    for seed in PLAN_SEEDS:  # a path that grazes the margin between the planner's samples: planned again
+        result = plan_path(gate.checker, twin.planning_range, q_from, q_target, planner, timeout_s, seed=seed)
+        if not result.ok:
+            raise MotionStopped(f"cannot plan a path {where}: {result.reason}")
+        via = densify(result.path, PLAN_STEP_RAD)[1:]
+        if gate.allows(q_from, via, speed):
+            break
+    return np.vstack([escape, gate.check(q_from, via, speed, where=where)])
 
 
+PLAN_SEEDS = (0, 1, 2)  # the planner's seeds gated_path tries, in order, until the gate passes a path
 ESCAPE_COMMAND_RAD = 0.05  # the escape's path sent as commands this far apart (the gate checks what is sent)
 
 

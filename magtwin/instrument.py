@@ -402,10 +402,12 @@ class VectorMagnet:
         where = f"to {label}"
         q_now = self.robot.joints()
         q_goal = np.asarray(q_target, float)
+        q_ff = q_goal + self._sag
         near = np.max(np.abs(q_goal - q_now)) < FEED_FORWARD_RANGE_RAD
-        if feed_forward and near and self.gate.allows(q_now, (q_goal + self._sag)[None], self.speed):
-            q_goal = q_goal + self._sag
-        via = gated_path(self.twin, self.gate, q_now, q_goal, self.speed, where=where)
+        if feed_forward and near and self.gate.allows(q_now, q_ff[None], self.speed):
+            q_goal, via = q_ff, self.gate.check(q_now, q_ff[None], self.speed, where=where)  # straight, gated
+        else:
+            via = gated_path(self.twin, self.gate, q_now, q_goal, self.speed, where=where)
         self.log.append({"type": "move", "label": label, "from": q_now.tolist(), "to": q_goal.tolist(),
                          "n_via": len(via)})
         if self.tolerances.motion == "smooth" and self.robot.supports_trajectories and len(via):

@@ -173,10 +173,12 @@ def arm_nv_experiment(twin, axis, magnet, seed: int):
     return ArmNV(twin, axis, seed=seed)
 
 
-def visit(site, twin, robot, candidates, start, axis_true, field_T: float, seed: int, log_dir: Path) -> SiteResult:
-    """One site: the adaptive NV fit with the arm, then the field along the fitted axis."""
+def visit(site, twin, robot, candidates, start, axis_true, field_T: float, seed: int, log_dir: Path,
+          motion: str = "smooth") -> SiteResult:
+    """One site: the adaptive NV fit with the arm, then the field along the fitted axis (``motion``: the
+    VectorMagnet's)."""
     t0 = arm_clock_s(robot)
-    with VectorMagnet(robot, setup=twin.setup, speed=SPEED, log_dir=log_dir) as magnet:
+    with VectorMagnet(robot, setup=twin.setup, speed=SPEED, log_dir=log_dir, motion=motion) as magnet:
         nv = arm_nv_experiment(twin, axis_true, magnet, seed)
         meas, fits = run_adaptive(nv, candidates, start, target_rad=CONE_TARGET_RAD, max_points=MAX_ODMR_POINTS)
         fit = fits[-1]
@@ -203,9 +205,11 @@ def session_summary(spec: SessionFile, results: list[dict], order: list[int], co
             "resumed_sites": resumed}
 
 
-def run_session(spec: SessionFile, out: Path, records: list[dict], log, progress=None, rerun=None) -> dict:
+def run_session(spec: SessionFile, out: Path, records: list[dict], log, progress=None, rerun=None,
+                motion: str = "smooth") -> dict:
     """Every site of ``spec`` not already in ``records`` (a resumed log), in the order of least motion;
-    ``rerun``: the arm recorded live (a recording target, ``twin.model.recording``)."""
+    ``rerun``: the arm recorded live (a recording target, ``twin.model.recording``); ``motion``: the
+    VectorMagnet's ("stops": the rest-to-rest moves, a benchmark's baseline)."""
     field_T, n = spec.session.field_mT * 1e-3, len(spec.site)
     base = session_base(spec)
     twins = [Twin(site_setup(base, s.sensor_mm)) for s in spec.site]
@@ -227,7 +231,7 @@ def run_session(spec: SessionFile, out: Path, records: list[dict], log, progress
             if spec.site[i].name in done:
                 continue
             r = visit(spec.site[i], twins[i], robot, candidates[i], starts[i], axes[i], field_T,
-                      spec.session.seed + i, next_attempt_dir(out / f"session_{spec.site[i].name}"))
+                      spec.session.seed + i, next_attempt_dir(out / f"session_{spec.site[i].name}"), motion)
             log.append(r.to_json())
             results.append(r.to_json())
             if progress:

@@ -729,7 +729,8 @@ def motion(step_deg: float = 10.0, field_mT: float = 5.0) -> dict:
     segment one time-optimal motion (``Tolerances(motion="smooth")``, ``twin.planning.smoothing``). Both count
     moving and settling, not the measurement's dwell, under the same speed cap; both plans pass the safety
     gate's dense check before they run, and every smooth curve is checked densely again before it is sent.
-    ``unfree_samples``: how often the simulated arm, sampled every 25 physics steps, was inside the margin."""
+    ``unfree_samples``: how often the simulated arm, sampled every 25 physics steps, was inside the margin.
+    Also ``track_move_median_s`` (``_track_moves``) and the 5-site session's arm time (``_session_arm_time``)."""
     import tempfile
 
     from bridge.hall import SimHall
@@ -759,6 +760,32 @@ def motion(step_deg: float = 10.0, field_mT: float = 5.0) -> dict:
             entry["ratio"] = entry["arm_s"] / entry["rest_to_rest_arm_s"]
             out[scene] = entry
     out.update(_track_moves())
+    out["session"] = _session_arm_time()
+    return out
+
+
+def _session_arm_time() -> dict:
+    """The 5-site confocal session (``assets/sessions/confocal_5_sites.toml``): the arm's time over all sites and
+    whether every fitted axis is within 1 deg, with the VectorMagnet's smooth motions (``arm_s``) and with its
+    rest-to-rest moves (``stops_arm_s``) in the same run."""
+    import tempfile
+
+    from bridge.runlog import RunLog
+    from magtwin.session import load_session, run_session
+    from twin.core.assets import asset
+
+    spec = load_session(asset("sessions", "confocal_5_sites.toml"))
+    out = {}
+    for key, motion in (("arm_s", "smooth"), ("stops_arm_s", "stops")):
+        with tempfile.TemporaryDirectory() as tmp:
+            log = RunLog(Path(tmp) / "session.jsonl")
+            try:
+                s = run_session(spec, Path(tmp), [], log, motion=motion)
+            finally:
+                log.close()
+        out[key] = s["arm_s_total"]
+        out[f"{key}_all_axes_within_1deg"] = s["all_axes_within_1deg"]
+    out["ratio"] = out["arm_s"] / out["stops_arm_s"]
     return out
 
 

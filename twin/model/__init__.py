@@ -1,4 +1,5 @@
 """The compiled world: the MJCF assembly of scene, arm and tool (``assembly``), the scenes and their checks
-(``scenes``, ``scene_checks``), collision and clearance (``collision``, ``clearance``), the ``Twin`` itself
+(``scenes``, ``scene_checks``), scene files of CAD and mesh parts and their cached build (``scene_file``,
+``scene_build``), collision and clearance (``collision``, ``clearance``), the ``Twin`` itself
 (``twin``: kinematics and the field as the state of a configuration) and its rerun recordings (``recording``).
 It imports ``twin.core``, ``twin.bench`` and ``twin.field``."""
