@@ -176,6 +176,9 @@ class HandGuided(ContactModel):
         try:
             self.ask(f"guide the tool tip onto '{target.feature}' at {np.round(target.aim_m * 1e3, 1).tolist()} mm "
                      f"(file), then press Enter ")
+        except EOFError:  # no one at the keyboard (a pipe, a job): nothing to measure
+            raise TouchAborted("no answer on standard input: a registration on the real arm needs someone to "
+                               "guide the tip and press Enter") from None
         finally:
             robot.set_learning_mode(False)
         return tip_positions(twin, robot.joints()[None])[0]

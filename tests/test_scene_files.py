@@ -438,3 +438,36 @@ pose_mm_deg = [0, 0, 0, 0, 0, 45]
     (home / "bad.toml").write_text(bad.replace('file = "post.step"', 'file = "post.step"\nhole = [1, 2]'))
     with pytest.raises(SceneFileError, match=r"hole needs a \[breadboard\] table"):
         read_scene_file(home / "bad.toml")
+
+
+def test_edits_and_builds_never_damage_what_is_there(home):
+    """A bad edit leaves the scene file as it was; a missing part file is refused; a build does not write over
+    a folder's files that no magtwin build made; a hand-guided touch with no one at the keyboard stops in one line."""
+    from bridge.sim_robot import SimRobot
+    from bridge.touch import HandGuided, TouchAborted, touch_targets
+    from magtwin.jobs.scene_jobs import scene_add, scene_move
+    from twin.core.errors import ConfigError
+
+    path = _five_part_scene(home)
+    before = path.read_text()
+    with pytest.raises(SceneFileError, match=r"within \+-360 deg"):
+        scene_move(path, part="plate", pose_mm_deg=[0, 0, 0, 0, 0, 720])
+    with pytest.raises(ConfigError, match="does not exist"):
+        scene_add(path, file="missing.step", pose_mm_deg=[0] * 6)
+    assert path.read_text() == before and not list(home.glob(".*check*"))
+    (home / "out").mkdir()
+    (home / "out" / "scene.json").write_text("the user's own")
+    from twin.model.scenes import SceneError
+
+    with pytest.raises(SceneError, match="no scene magtwin built"):
+        build_scene(path, home / "out", views=False)
+    assert (home / "out" / "scene.json").read_text() == "the user's own"
+
+    def nobody(prompt):
+        raise EOFError
+
+    scene = read_scene_file(asset("scenes", "confocal.toml"))
+    robot = SimRobot()
+    with pytest.raises(TouchAborted, match="no answer on standard input"):
+        HandGuided(ask=nobody).contact(touch_targets(scene)[0], None, None, 0.01, robot, None)
+    assert not robot.learning_mode()  # torque back on

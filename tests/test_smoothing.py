@@ -156,3 +156,13 @@ def test_a_stop_mid_trajectory_is_safe_and_the_run_resumes(twin, plan3, tmp_path
     done = execute_plan(plan3, twin, fresh, SimHall(twin, fresh), tmp_path / "run", resume=True,
                         tolerances=Tolerances(motion="smooth"))
     assert done.stopped is None and done.completed == plan3.n_targets
+
+
+def test_repeated_via_points_add_nothing():
+    q = np.zeros(6)
+    via = np.array([q, q, q + [0.3, 0, 0, 0, 0, 0], q + [0.3, 0, 0, 0, 0, 0], q + [0.3, 0.2, 0, 0, 0, 0]])
+    traj, kind = smooth_segment(_Corner(), via)
+    assert kind == "spline" and np.all(np.isfinite(traj.sample(np.linspace(0, traj.duration_s, 50))))
+    np.testing.assert_allclose(traj.sample([traj.duration_s])[0], via[-1], atol=1e-9)
+    still, kind = smooth_segment(_Corner(), np.zeros((3, 6)))
+    assert kind == "straight" and still.duration_s == 0

@@ -47,7 +47,11 @@ def scene_add(scene_file, *, file, pose_mm_deg, name=None, units=None, color=Non
     name = name or f"{Path(file).stem}_{len(scene.parts)}"
     if name in scene.part_names():
         raise ConfigError(f"{scene.path.name} already has a part {name!r}: give --name, or use scene move")
-    part = Part(name, (scene.path.parent / Path(file).expanduser()).resolve(), (0,) * 6, units,
+    resolved = (scene.path.parent / Path(file).expanduser()).resolve()
+    if not resolved.is_file():
+        raise ConfigError(f"part file {resolved} does not exist (a path relative to {scene.path.name}'s folder, or "
+                          f"absolute)")
+    part = Part(name, resolved, (0,) * 6, units,
                 tuple(color) if color else None, (), str(file))
     part = replace(part, **_placed(scene, pose_mm_deg, hole))
     written = write_scene_file(scene.with_part(part))

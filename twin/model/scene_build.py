@@ -152,6 +152,7 @@ def build_scene(scene_file: Path | str | SceneFile, out_dir: Path | str, *, view
     if out_dir.exists() and not out_dir.is_dir():
         raise SceneError(f"--out {out_dir} is a file: give a folder")
     target = check_replaceable(out_dir / "scene.xml", _is_built_scene, "scene")
+    _check_out_dir(out_dir, target)
     parts = build_geometry(scene)
     spec = scene_spec(scene, parts)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -162,6 +163,18 @@ def build_scene(scene_file: Path | str | SceneFile, out_dir: Path | str, *, view
         report["views"] = write_views(target, out_dir)
     write_json(out_dir / "scene.json", report)
     return build
+
+
+BUILD_FILES = ("scene.json", "scene.rrd", "views")
+
+
+def _check_out_dir(out_dir: Path, target: Path) -> None:
+    """A build writes scene.json, scene.rrd and views/ beside scene.xml: into a folder that holds none of them,
+    or one where a scene magtwin built stands (so they are its own), never over someone else's files."""
+    present = [name for name in BUILD_FILES if (out_dir / name).exists()]
+    if present and not target.exists():
+        raise SceneError(f"--out {out_dir} holds {', '.join(present)} but no scene magtwin built: not writing over "
+                         f"them (choose another folder)")
 
 
 def _is_built_scene(path: Path) -> bool:

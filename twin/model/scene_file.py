@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -377,10 +376,11 @@ def write_scene_file(scene: SceneFile, path: Path | str | None = None) -> Path:
         if not text.startswith(WRITTEN_MARK) and not orig.exists():
             atomic_write_text(orig, text)
     text = scene_file_text(scene)
+    trial = path.with_name(f".{path.name}.check.toml")  # beside it: relative part paths resolve the same
     try:
-        tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:  # pragma: no cover - a writer bug must never replace a good file
-        raise SceneFileError(f"internal error: the scene file text does not parse ({err}); {path} is unchanged")
+        read_scene_file(atomic_write_text(trial, text))  # what would be written must read back, or nothing changes
+    finally:
+        trial.unlink(missing_ok=True)
     return atomic_write_text(path, text)
 
 

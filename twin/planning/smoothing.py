@@ -178,6 +178,8 @@ def smooth_segment(checker, via, vmax=VELOCITY_LIMITS, amax=ACCELERATION_LIMITS)
     segment, else the TOPPRA-timed spline validated at the margin (fitted more densely once when it is not),
     else the polyline with a stop at each via point. Returns the trajectory and its kind."""
     via = np.atleast_2d(np.asarray(via, float))
+    keep = np.concatenate([[True], np.max(np.abs(np.diff(via, axis=0)), axis=1) > 1e-12])
+    via = via[keep] if keep.sum() >= 2 else via[[0, -1]]  # a repeated via point adds no path (and no arc length)
     if len(via) == 2:
         return straight_time_optimal(via[0], via[1], vmax, amax), "straight"
     for fit_step in (FIT_STEP_RAD, FIT_STEP_RAD / 4):
