@@ -189,10 +189,11 @@ def test_without_a_compiler_everything_runs_on_the_python_path(tmp_path):
     summary = json.loads(info.stdout)
     assert summary["field_engine"] == "python" and summary["plugin_library"] is None
     assert "compiler" in summary["plugin_unavailable"]
+    assert summary["ik_engine"] == "python" and "compiler" in summary["ik_unavailable"]
     rehearsal = subprocess.run([*MAGTWIN, "rehearse", "--bench", "ideal", "--scene", "free", "--out",
                                 str(tmp_path / "r")], capture_output=True, text=True, env=env, timeout=600)
     assert rehearsal.returncode == 0, rehearsal.stderr
-    assert not (tmp_path / "home" / "cache" / "plugin").exists()
+    assert not (tmp_path / "home" / "cache" / "plugin").exists() and not (tmp_path / "home" / "cache" / "ik").exists()
 
 
 def test_the_sim_arm_reads_the_plugin_sensor_the_twin_predicts():

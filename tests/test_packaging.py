@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from twin.core import native
+
 pytestmark = pytest.mark.slow  # subprocesses, emulators or the rehearsal: not in the quick loop
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +30,8 @@ def test_wheel_carries_the_assets(wheel):
     for required in ("twin/assets/mjcf/ned2.xml", "twin/assets/mjcf/magnet_tool.xml", "twin/assets/scenes/free.xml",
                      "twin/assets/tools/default.toml", "magtwin/cli/__init__.py", "bridge/__init__.py",
                      "calibration/__init__.py", "twin/assets/parts/post_holder_50.step",
-                     "twin/assets/scenes/confocal.toml", "twin/assets/scenes/confocal/stage.stl"):
+                     "twin/assets/scenes/confocal.toml", "twin/assets/scenes/confocal/stage.stl",
+                     "twin/field/native/magnet_field.c", "twin/kinematics/native/magnet_ik.c"):
         assert required in names
     ours = ("twin/assets/scenes/", "twin/assets/parts/")  # the scene files' parts, made by tools/ here
     assert not any(n.endswith((".stl", ".STL", ".dae")) and not n.startswith(ours) for n in names)  # no Niryo mesh
@@ -41,7 +44,10 @@ def test_installed_wheel_runs_away_from_the_checkout(wheel, tmp_path):
     p = subprocess.run([sys.executable, "-m", "magtwin", "info", "--json"], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
-    assert json.loads(p.stdout)["tool"]["mass_kg"] > 0
+    info = json.loads(p.stdout)
+    assert info["tool"]["mass_kg"] > 0
+    if native.compiler():  # the native parts build from the wheel's own sources
+        assert info["ik_engine"] == "native" and info["field_engine"] == "plugin"
     where = subprocess.run([sys.executable, "-c", "import twin.core.assets as a; print(a.assets_dir())"], cwd=tmp_path,
                            env=env, capture_output=True, text=True, timeout=60).stdout.strip()
     assert Path(where) == site / "twin" / "assets"

@@ -293,9 +293,12 @@ def _per_target_ms(fn, targets) -> np.ndarray:
 
 def ik_success(n: int = 1000, n_batch: int = 10_000) -> dict:
     """The closed-form magnet-pose IK on n FK-made targets: every branch with the joint limits applied (success:
-    the original configuration is among them), then with the collision filtering, then the chosen pose; a
-    batch of n_batch targets; and today's path before it (multi-seed mink) on the same targets."""
+    the original configuration is among them), on the compiled kernel where it is built and on the numpy path
+    side by side, then with the collision filtering, then the chosen pose; a batch of n_batch targets; and
+    today's path before it (multi-seed mink) on the same targets."""
     from twin import CollisionChecker, Twin
+    from twin.kinematics.magnet_ik import MagnetIK
+    from twin.kinematics.native_ik import ik_engine
     from twin.kinematics.pose_ik import PoseIK
 
     twin = Twin()
@@ -304,11 +307,13 @@ def ik_success(n: int = 1000, n_batch: int = 10_000) -> dict:
     Q, centres, axes = _fk_targets(twin, checker, n)
     rng = twin.planning_range
 
-    def branches(p, a):
-        b = ik.analytic.solve(p, a)
+    def branches(p, a, solver=ik.analytic):
+        b = solver.solve(p, a)
         return b.q[b.in_range(rng)]
 
     ms = _per_target_ms(branches, zip(centres, axes))
+    numpy_solver = MagnetIK(twin.assembly, engine="python")  # the same search without the compiled kernel
+    numpy_ms = _per_target_ms(lambda p, a: branches(p, a, numpy_solver), zip(centres, axes))
     found = 0
     for q, p, a in zip(Q, centres, axes):
         d = np.abs((branches(p, a)[:, :5] - q[:5] + np.pi) % (2 * np.pi) - np.pi)
@@ -328,8 +333,14 @@ def ik_success(n: int = 1000, n_batch: int = 10_000) -> dict:
         mink_ok += mink_ik.solve(p, a)
         mink_times.append(time.perf_counter() - t0)
     mink_ms = np.array(mink_times) * 1e3
-    return {"n": n, "success_rate": found / n, "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-            "batch_targets_per_s": n_batch / batch_s, "batch_n": n_batch,
+    t0 = time.perf_counter()
+    numpy_solver.solve(pb, ab).in_range(rng)
+    numpy_batch_s = time.perf_counter() - t0
+    return {"n": n, "engine": ik_engine(), "success_rate": found / n, "median_ms": float(np.median(ms)),
+            "p95_ms": float(np.percentile(ms, 95)), "batch_targets_per_s": n_batch / batch_s, "batch_n": n_batch,
+            "numpy_path": {"median_ms": float(np.median(numpy_ms)), "p95_ms": float(np.percentile(numpy_ms, 95)),
+                           "batch_targets_per_s": n_batch / numpy_batch_s,
+                           "median_ratio": float(np.median(ms) / np.median(numpy_ms))},
             "with_collision_filtering": {"median_ms": float(np.median(filtered)),
                                          "p95_ms": float(np.percentile(filtered, 95))},
             "chosen_pose": {"median_ms": float(np.median(chosen)), "p95_ms": float(np.percentile(chosen, 95))},

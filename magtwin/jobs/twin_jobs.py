@@ -18,6 +18,7 @@ from twin.core.io import OutputFolder, atomic_write_text, check_replaceable, wri
 from twin.design import METHODS, FieldDesigner
 from twin.field.plugin import plugin_library, unavailable_reason
 from twin.field.targets import direction, distance_limits
+from twin.kinematics import native_ik
 from twin.kinematics.pose_ik import PoseIK
 from twin.model.assembly import assembled_spec
 from twin.model.recording import Recorder
@@ -49,6 +50,9 @@ def _field_engine(twin) -> dict:
     out = {"field_engine": twin.engine, "plugin_library": str(library) if library else None}
     if library is None:
         out["plugin_unavailable"] = unavailable_reason()
+    out["ik_engine"] = native_ik.ik_engine()  # the compiled 1-D search of the magnet-pose IK, or numpy
+    if out["ik_engine"] == "python":
+        out["ik_unavailable"] = native_ik.unavailable_reason()
     return out
 
 

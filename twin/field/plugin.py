@@ -1,26 +1,22 @@
 """The field as a MuJoCo sensor plugin (``twin/field/native/magnet_field.c``): building it, loading it, configuring it.
 
 The C source is compiled on first use against the installed ``mujoco`` wheel's headers and library, into
-``$MAGTWIN_HOME/cache/plugin/<key>/``, where the key hashes the source, the mujoco version, the platform and the
-compiler: a library built for another source or another MuJoCo is never loaded. Without a C compiler (or with
-``MAGTWIN_FIELD_ENGINE=python``) nothing is built and the twin computes the field in Python (magpylib, the
-reference); ``field_engine()`` says which is in use. The plugin's sources and conventions: docs/field.md section 7.
+``$MAGTWIN_HOME/cache/plugin/<key>/`` (``twin.core.native``), where the key hashes the source, the mujoco version,
+the platform and the compiler: a library built for another source or another MuJoCo is never loaded. Without a
+C compiler (or with ``MAGTWIN_FIELD_ENGINE=python``) nothing is built and the twin computes the field in Python
+(magpylib, the reference); ``field_engine()`` says which is in use. The plugin's sources and conventions: docs/field.md section 7.
 
 ``CC`` names the compiler (default ``cc``, then ``gcc``, ``clang``).
 """
 from __future__ import annotations
 
-import hashlib
 import os
-import platform
-import shutil
-import subprocess
-import tempfile
 import threading
 from pathlib import Path
 
 import numpy as np
 
+from twin.core import native
 from twin.core.lazy import lazy_module
 
 mujoco = lazy_module("mujoco")
@@ -57,12 +53,16 @@ def unavailable_reason() -> str | None:
 def _build_and_load() -> tuple[Path | None, str | None]:
     if os.environ.get("MAGTWIN_FIELD_ENGINE", "").lower() == "python":
         return None, "MAGTWIN_FIELD_ENGINE=python"
-    compiler = _compiler()
-    if compiler is None:
+    cc = native.compiler()
+    if cc is None:
         return None, "no C compiler (set CC, or install cc/gcc/clang)"
-    path = _cache_dir(compiler) / LIBRARY_NAME
+    path = _cache_dir(cc) / LIBRARY_NAME
     if not path.exists():
-        problem = _build(compiler, path)
+        try:
+            include, library = _mujoco_paths()
+        except FileNotFoundError as err:
+            return None, f"the plugin could not be built: {err}"
+        problem = native.build_library(cc, SOURCE, path, [f"-I{include}"], [str(library), f"-Wl,-rpath,{library.parent}"])
         if problem:
             return None, problem
     try:
@@ -73,10 +73,7 @@ def _build_and_load() -> tuple[Path | None, str | None]:
 
 
 def _compiler() -> str | None:
-    name = os.environ.get("CC")
-    if name:
-        return shutil.which(name)
-    return next((p for p in map(shutil.which, ("cc", "gcc", "clang")) if p), None)
+    return native.compiler()
 
 
 def _mujoco_paths() -> tuple[Path, Path]:
@@ -87,30 +84,8 @@ def _mujoco_paths() -> tuple[Path, Path]:
     return root / "include", libs[0]
 
 
-def _cache_dir(compiler: str) -> Path:
-    from twin.core.assets import magtwin_home
-
-    key = hashlib.sha256(b"\0".join([SOURCE.read_bytes(), mujoco.__version__.encode(), platform.platform().encode(),
-                                     compiler.encode()])).hexdigest()[:16]
-    return magtwin_home() / "cache" / "plugin" / f"{key}-mujoco{mujoco.__version__}"
-
-
-def _build(compiler: str, target: Path) -> str | None:
-    """Compile into a temporary file and move it into place (another process may be building the same one)."""
-    try:
-        include, library = _mujoco_paths()
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-            out = Path(tmp) / LIBRARY_NAME
-            cmd = [compiler, "-O2", "-shared", "-fPIC", "-std=c99", f"-I{include}", str(SOURCE), str(library),
-                   f"-Wl,-rpath,{library.parent}", "-lm", "-o", str(out)]
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-            if done.returncode != 0:
-                return f"the plugin did not compile: {(done.stderr or done.stdout).strip().splitlines()[:1]}"
-            os.replace(out, target)
-    except (OSError, subprocess.SubprocessError) as err:
-        return f"the plugin could not be built: {err}"
-    return None
+def _cache_dir(cc: str) -> Path:
+    return native.cache_dir("plugin", SOURCE, cc, f"mujoco{mujoco.__version__}")
 
 
 # --- configuration ---------------------------------------------------------------------------------------------

@@ -30,6 +30,7 @@ import numpy as np
 from twin.bench.ned2 import JOINTS
 from twin.core.errors import MagtwinError
 from twin.core.lazy import lazy_module
+from twin.kinematics import native_ik
 
 mujoco = lazy_module("mujoco")
 
@@ -156,6 +157,9 @@ class MagnetIK:
         offsets (a calibration's) are honoured.
     n_psi : int
         Grid of the 1-D search along the wrist circle.
+    engine : {"auto", "python"}
+        "auto": the 1-D search on the compiled kernel (``twin.kinematics.native_ik``) where it is built, else on
+        numpy; "python": always on numpy (the reference the kernel is tested against).
 
     Attributes
     ----------
@@ -165,7 +169,7 @@ class MagnetIK:
         The joints' zero errors the model carries (rad).
     """
 
-    def __init__(self, assembly, n_psi: int = N_PSI):
+    def __init__(self, assembly, n_psi: int = N_PSI, engine: str = "auto"):
         self.g = g = ArmGeometry.from_assembly(assembly)
         # the joints' zero errors (``twin.bench.setup.ArmCorrection``): the closed form works in turned angles, the arm
         # in its own (turned = own + zero; qpos0 = -zero), and the geometry is read at qpos0
@@ -179,6 +183,9 @@ class MagnetIK:
         self._L2sq = self._L2**2
         self._c3L, self._s3L = self._c3 / self._L3, self._s3 / self._L3
         self.n_psi = n_psi
+        if engine not in ("auto", "python"):
+            raise ValueError(f"engine {engine!r}: 'auto' (the compiled kernel where it is built) or 'python'")
+        self.engine = engine
         self._psi = np.linspace(0.0, _TAU, n_psi, endpoint=False)
         self._cos, self._sin = np.cos(self._psi), np.sin(self._psi)
 
@@ -249,11 +256,7 @@ class MagnetIK:
         """Every branch for N targets: centres (N, 3) in m and axes (N, 3) (normalised here), world frame."""
         c = np.atleast_2d(np.asarray(centres, float))
         a = np.atleast_2d(np.asarray(axes, float))
-        k = self._circles(c, a / np.linalg.norm(a, axis=1, keepdims=True))
-        target, branch, lo, hi, f_lo, f_hi = self._brackets(k)
-        kt = k.take(target)
-        psi = self._polish(lo, hi, f_lo, f_hi, branch, kt)
-        q, residual = self._joints(psi, branch, kt)
+        target, branch, q, residual = self._roots(c, a / np.linalg.norm(a, axis=1, keepdims=True))
         ok = residual < 1e-11
         loose = np.flatnonzero(~ok & (residual < 1e-6))  # at an arc end, where f is steepest: finish in q
         if len(loose):
@@ -266,6 +269,37 @@ class MagnetIK:
             good = self._exact.error(q, c[target], a[target]) < MAX_FK_ERROR
             q, target, branch = q[good], target[good], branch[good]
         return Branches(len(c), target, branch, q)
+
+    def _roots(self, c, a):
+        """(target, branch, q, residual) of every bracket's polished root, on the compiled kernel where it is
+        built (``twin.kinematics.native_ik``), else on numpy; a target the kernel leaves over goes to numpy."""
+        if self.engine == "python" or self.n_psi > native_ik.MAX_PSI or native_ik.kernel() is None:
+            return self._roots_numpy(c, a)
+        g = self.g
+        target, branch, q, residual = native_ik.roots(self.native_constants, self.n_psi, (c - g.base_pos) @ g.base_rot,
+                                                      a @ g.base_rot)
+        left = np.unique(target[branch < 0])
+        if len(left) == 0:
+            return target, branch, q, residual
+        keep = branch >= 0
+        t2, b2, q2, r2 = self._roots_numpy(c[left], a[left])
+        return (np.concatenate([target[keep], left[t2]]), np.concatenate([branch[keep], b2]),
+                np.concatenate([q[keep], q2]), np.concatenate([residual[keep], r2]))
+
+    def _roots_numpy(self, c, a):
+        k = self._circles(c, a)
+        target, branch, lo, hi, f_lo, f_hi = self._brackets(k)
+        kt = k.take(target)
+        psi = self._polish(lo, hi, f_lo, f_hi, branch, kt)
+        q, residual = self._joints(psi, branch, kt)
+        return target, branch, q, residual
+
+    @property
+    def native_constants(self) -> np.ndarray:
+        """The kernel's constants, in the order of the C file's ``Arm``."""
+        g = self.g
+        return np.array([g.shoulder_z, self._k, self._L2sq, self._c3L, self._s3L, self._b2, self._b3,
+                         g.reach + g.axial, g.offset])
 
     def _fk_error(self, q, c, a) -> np.ndarray:
         pos, axis = self._turned_forward(q)
