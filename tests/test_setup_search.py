@@ -108,6 +108,27 @@ def test_the_refinement_moves_come_from_the_seed_and_stay_in_the_region():
         assert 0.0 <= x <= 0.2 and -0.1 <= y <= 0.1
 
 
+def test_the_screen_designs_with_axis_and_field_ik_and_the_final_with_the_whole_auto():
+    from magtwin.jobs.place_job import place_spec
+    from twin.design.auto import ORDER
+    from twin.placement.search import SCREEN_ORDER, _task
+
+    spec = place_spec(Setup(scene="confocal"), default_catalogue()[:1], **{k: v for k, v in SMALL.items()
+                                                                         if k != "region_mm"})
+    magnet = spec.magnets[0]
+    assert _task(spec, (0.1, 0.0), 0.0, magnet, "screen", spec.screen_grid).design_order == SCREEN_ORDER
+    assert _task(spec, (0.1, 0.0), 0.0, magnet, "final", spec.final_grid).design_order == ORDER
+    assert place_spec(Setup(scene="confocal"), [magnet], screen="full").screen_order == ORDER
+    # fewer methods never cover more: what the quick screen covers, the whole auto covers by the same method
+    setup = Setup(scene="confocal", base=BasePose((0.05, -0.05), 0.1))
+    quick, whole = (evaluate_setup(SetupTask(setup, "default", (20e-3,), *_grid("octant", 45), keep_grids=True,
+                                             design_order=order)) for order in (SCREEN_ORDER, ORDER))
+    assert 0 < quick.coverage <= whole.coverage
+    for a, b in zip(quick.grids[0].points, whole.grids[0].points):
+        if a.covered(a.chosen):
+            assert b.covered(b.chosen) and a.chosen.method == b.chosen.method != "auto:replace"
+
+
 def test_a_tie_with_the_setup_as_given_keeps_it_and_says_so():
     """Moving the robot and buying a magnet for +0.0 points is no recommendation."""
     from magtwin.jobs.place_job import _why
@@ -194,7 +215,7 @@ def test_place_refuses_bad_input_in_one_line(monkeypatch):
 
     for kwargs, says in ((dict(region_mm=(0, -1, 0, 1)), "X0 < X1"), (dict(yaw_deg=(30, 10)), "A0 <= A1"),
                          (dict(dask="scheduler:8786"), "tcp://"), (dict(dask="inproc://x"), "tcp://"),
-                         (dict(fields_T=()), "1 to 8")):
+                         (dict(fields_T=()), "1 to 8"), (dict(screen="thorough"), "quick, full")):
         with pytest.raises(ConfigError, match=says):
             place(Setup(scene="free"), **{**SMALL, **kwargs})
     monkeypatch.setattr(twin.placement.task_pool, "DASK_CONNECT_TIMEOUT_S", 1)

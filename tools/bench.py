@@ -175,8 +175,9 @@ def _plan_stats(checker, joint_range, pairs, straight, planner, timeout_s) -> di
     hard = ms[~straight]
     return {"planner": planner, "success_rate": ok / len(pairs), "median_ms": float(np.median(ms)),
             "p95_ms": float(np.percentile(ms, 95)),
-            "median_ms_when_the_straight_line_collides": float(np.median(hard)),
-            "p95_ms_when_the_straight_line_collides": float(np.percentile(hard, 95)), "max_ms": float(ms.max())}
+            "median_ms_when_the_straight_line_collides": float(np.median(hard)) if len(hard) else None,
+            "p95_ms_when_the_straight_line_collides": float(np.percentile(hard, 95)) if len(hard) else None,
+            "n_when_the_straight_line_collides": int(len(hard)), "max_ms": float(ms.max())}
 
 
 def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
@@ -186,7 +187,8 @@ def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
     (what a session that has planned before sees); RRTConnect and LBKPIECE1 on the same pairs are the baseline."""
     import tempfile
 
-    from twin import CollisionChecker, Setup, Twin, planning
+    from twin import CollisionChecker, Setup, Twin
+    from twin.planning import paths as planning
     from twin.planning.paths import DEFAULT_PLANNER, first_collision
 
     twin = Twin(Setup(scene="confocal"))
@@ -215,8 +217,8 @@ def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
                 os.environ["MAGTWIN_HOME"] = old
     for planner in ("RRTConnect", "LBKPIECE1"):
         out[planner] = _plan_stats(checker, twin.planning_range, pairs, straight, planner, timeout_s)
-    base = out["RRTConnect"]["median_ms_when_the_straight_line_collides"]
-    out["default"]["ratio_to_RRTConnect"] = base / out["default"]["median_ms_when_the_straight_line_collides"]
+    base, ours = (out[k]["median_ms_when_the_straight_line_collides"] for k in ("RRTConnect", "default"))
+    out["default"]["ratio_to_RRTConnect"] = base / ours if base and ours else None
     return out
 
 

@@ -24,6 +24,9 @@ def add_commands(sub) -> None:
     p.add_argument("--step-deg", type=number(1, 90), default=15.0, help="direction grid step (default 15)")
     p.add_argument("--grid-mm", type=number(10, 1000), default=150.0, help="base lattice step (default 150 mm)")
     p.add_argument("--seed", type=SEED, default=0, help="seed of the refinement (default 0)")
+    p.add_argument("--screen", choices=["quick", "full"], default="quick",
+                   help="design methods of the screen: quick, axis and field-ik (default); full, the whole auto "
+                        "(the final stage always designs with the whole auto)")
     p.add_argument("--dask", metavar="tcp://HOST:PORT", help="evaluate setups on this Dask scheduler")
     add_workers(p)
     p.add_argument("--out", metavar="DIR", help="write summary.json, ranking.csv, the maps, best_setup.toml here")
@@ -37,4 +40,4 @@ def cmd_place(args) -> int:
                             sphere=args.sphere, step_deg=args.step_deg, magnets_file=args.magnets,
                             region_mm=args.region, yaw_deg=args.yaw_deg, yaw_step_deg=args.yaw_step_deg,
                             grid_mm=args.grid_mm, seed=args.seed, out=args.out, workers=args.workers,
-                            dask=args.dask, progress=not args.json))
+                            dask=args.dask, progress=not args.json, screen=args.screen))

@@ -20,10 +20,12 @@ from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, atomic_write_text, write_csv, write_json
 from twin.model.assembly import scene_xml
 from twin.placement.catalogue import default_catalogue, read_catalogue
-from twin.placement.search import PlaceSpec, search
+from twin.placement.score import DESIGN_ORDER
+from twin.placement.search import SCREEN_ORDER, PlaceSpec, search
 from twin.placement.task_pool import check_dask_address
 
 MAX_FIELDS = 8
+SCREENS = {"quick": SCREEN_ORDER, "full": DESIGN_ORDER}  # the design methods of the screen and the refinement
 MAX_SCREEN_STEP_DEG = 45.0
 RANKING_HEADER = ["stage", "base_x_mm", "base_y_mm", "base_yaw_deg", "magnet", "coverage", "clearance_mm",
                   "travel_rad", "misses_reach", "misses_joint_limits", "misses_collision", "misses_tolerance",
@@ -52,11 +54,15 @@ def _given_name(setup, magnets) -> str:
 
 
 def place_spec(setup, magnets, *, fields_T=(5e-3,), sphere="octant", step_deg=15.0, region_mm=None, yaw_deg=None,
-               yaw_step_deg=45.0, grid_mm=150.0, seed=0):
-    """The ``PlaceSpec`` of the command's arguments (people's units), checked."""
+               yaw_step_deg=45.0, grid_mm=150.0, seed=0, screen="quick"):
+    """The ``PlaceSpec`` of the command's arguments (people's units), checked. ``screen``: ``quick`` screens with
+    axis and field-ik (``twin.placement.search.SCREEN_ORDER``), ``full`` with the whole auto."""
+    if screen not in SCREENS:
+        raise ConfigError(f"--screen {screen!r}: one of {', '.join(SCREENS)}")
+    screen_order = SCREENS[screen]
     if not 1 <= len(fields_T) <= MAX_FIELDS:
         raise ConfigError(f"--field-mT takes 1 to {MAX_FIELDS} magnitudes, got {len(fields_T)}")
-    screen, final = _grids(sphere, step_deg)
+    screen_grid, final = _grids(sphere, step_deg)
     region = None
     if region_mm is not None:
         x0, x1, y0, y1 = (v * 1e-3 for v in region_mm)
@@ -68,18 +74,19 @@ def place_spec(setup, magnets, *, fields_T=(5e-3,), sphere="octant", step_deg=15
         if not yaw_deg[1] >= yaw_deg[0]:
             raise ConfigError(f"--yaw-deg needs A0 <= A1, got {list(yaw_deg)}")
         yaw = (math.radians(yaw_deg[0]), math.radians(yaw_deg[1]))
-    return PlaceSpec(setup=setup, magnets=tuple(magnets), fields_T=tuple(fields_T), screen_grid=screen,
+    return PlaceSpec(setup=setup, magnets=tuple(magnets), fields_T=tuple(fields_T), screen_grid=screen_grid,
                      final_grid=final, region_m=region, yaw_range_rad=yaw, yaw_step_rad=math.radians(yaw_step_deg),
-                     spacing_m=grid_mm * 1e-3, seed=seed, given_magnet=_given_name(setup, magnets))
+                     spacing_m=grid_mm * 1e-3, seed=seed, given_magnet=_given_name(setup, magnets),
+                     screen_order=screen_order)
 
 
 def place(setup, *, fields_T=(5e-3,), sphere="octant", step_deg=15.0, magnets_file=None, region_mm=None,
           yaw_deg=None, yaw_step_deg=45.0, grid_mm=150.0, seed=0, out=None, workers=None, dask=None,
-          progress=False) -> JobResult:
+          progress=False, screen="quick") -> JobResult:
     """Search base poses and magnets for the best designed coverage; see the module docstring for the files."""
     magnets = read_catalogue(magnets_file) if magnets_file else default_catalogue()
     spec = place_spec(setup, magnets, fields_T=fields_T, sphere=sphere, step_deg=step_deg, region_mm=region_mm,
-                      yaw_deg=yaw_deg, yaw_step_deg=yaw_step_deg, grid_mm=grid_mm, seed=seed)
+                      yaw_deg=yaw_deg, yaw_step_deg=yaw_step_deg, grid_mm=grid_mm, seed=seed, screen=screen)
     if dask is not None:
         check_dask_address(dask)
     folder = OutputFolder(out, "place") if out else None
@@ -140,7 +147,8 @@ def _summary(result, spec, sphere: str, step_deg: float) -> dict:
             "gain_points": round(100 * (best.coverage - default.coverage), 3), "why": _why(best, default),
             "ranking": [_setup_entry(s) for s in result.ranked], "n_setups": result.n_setups, "seed": result.seed,
             "fields_mT": [round(b * 1e3, 6) for b in spec.fields_T], "sphere": sphere, "step_deg": step_deg,
-            "screen_step_deg": screen_step_deg(step_deg), "grid_mm": spec.spacing_m * 1e3,
+            "screen_step_deg": screen_step_deg(step_deg), "screen_methods": list(spec.screen_order),
+            "grid_mm": spec.spacing_m * 1e3,
             "region_mm": [round(v * 1e3, 3) for v in (x0, x1, y0, y1)],
             "magnets": [m.name for m in spec.magnets], "scene": str(spec.setup.scene)}
 

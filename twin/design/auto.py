@@ -16,25 +16,26 @@ ORDER = ("axis", "field-ik", "replace")
 
 class AutoMethod(DesignMethod):
     name = "auto"
+    order: tuple[str, ...] = ORDER  # the methods tried, in turn (a setup search's screen may leave replace out)
 
     def candidates(self, B_sensor_T, known: dict | None = None) -> Candidates:
         known = known if known is not None else {}
-        first = first_within(self.designer, B_sensor_T, ORDER, known=known)
+        first = first_within(self.designer, B_sensor_T, self.order, known=known, named=True)
         if first.designs:
             return first
-        designs = [_as_auto(d, c.method) for c in known.values() for d in c.designs]
+        designs = [_as_auto(d, c.method) for name, c in known.items() if name in self.order for d in c.designs]
         if designs:
             return Candidates(self.name, B_sensor_T, [max(designs, key=lambda d: d.similarity)])
         return Candidates(self.name, B_sensor_T, [], first.reason)
 
 
 def first_within(designer, B_sensor_T, methods=ORDER, *, accept=None, pool: bool = False,
-                 known: dict | None = None) -> Candidates:
+                 known: dict | None = None, named: bool | None = None) -> Candidates:
     """The designs within tolerance (and passing ``accept(design)``, when given) of the first of ``methods`` that
-    has any, or with ``pool`` of all of them; named ``auto:<method>`` when ``methods`` are auto's own. Without any,
-    the reason of each method. ``known`` keeps each method's candidates (read and filled)."""
+    has any, or with ``pool`` of all of them; named ``auto:<method>`` when ``methods`` are auto's own (or when
+    ``named``). Without any, the reason of each method. ``known`` keeps each method's candidates (read and filled)."""
     known = known if known is not None else {}
-    named = tuple(methods) == ORDER
+    named = named if named is not None else tuple(methods) == ORDER
     found, reasons = [], []
     for name in methods:
         c = known.get(name) or designer.methods[name].candidates(B_sensor_T)

@@ -18,6 +18,7 @@ import numpy as np
 from twin.bench.setup import Setup
 from twin.core.errors import MagtwinError
 from twin.core.lazy import lazy_module
+from twin.design.auto import ORDER as DESIGN_ORDER
 
 mujoco = lazy_module("mujoco")
 
@@ -35,6 +36,7 @@ class SetupTask:
     alpha_z: tuple[float, ...]
     keep_grids: bool = False
     stage: str = "screen"
+    design_order: tuple[str, ...] = DESIGN_ORDER  # the methods auto tries in turn (twin.design.auto)
 
 
 @dataclass
@@ -124,6 +126,7 @@ def evaluate_setup(task: SetupTask) -> SetupScore:
             score.refused = f"the robot base overlaps scene geom {overlap!r}"
             return score
         designer = FieldDesigner(twin)
+        designer.methods["auto"].order = task.design_order
         ay, az = np.asarray(task.alpha_y), np.asarray(task.alpha_z)
         grids = []
         for B in task.fields_T:
