@@ -119,35 +119,3 @@ def test_an_octant_plan_in_tour_order_visits_the_same_targets_in_less_arm_time(t
     assert [w.label for w in made["tour"].waypoints] != [w.label for w in made["meander"].waypoints]
     assert made["tour"].duration_s < made["meander"].duration_s
 
-
-class _Balls:
-    """A checker whose obstacles are small balls in the plane of joints 1 and 2 (for the roadmap alone)."""
-
-    def __init__(self, *centres, radius=0.01):
-        self.centres, self.radius, self.calls = np.array(centres, float), radius, 0
-
-    def is_free(self, q):
-        self.calls += 1
-        return bool(np.all(np.linalg.norm(self.centres - np.asarray(q)[:2], axis=1) > self.radius))
-
-
-def test_the_roadmap_checks_only_what_its_path_keeps():
-    """A route whose second edge collides away from its midpoint: the walk shortcuts over it, returns a path
-    that is free when checked densely, and never spends a check on the edges it passed over."""
-    from twin.planning.roadmap import Roadmap
-
-    xy = [(0, 0), (0.1, 0.1), (0.2, 0), (0.3, 0.1), (0.4, 0)]
-    nodes = np.zeros((5, 6))
-    nodes[:, :2] = xy
-    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 4]])
-    rm = Roadmap(nodes, edges, np.zeros(4, np.int8), "test", None)
-    checker = _Balls((0.125, 0.075), (0.25, 0.0))  # on edge 1-2 a quarter along it; on the straight start-goal
-    start, goal = np.zeros(6), np.zeros(6)
-    start[0], goal[0] = -0.05, 0.45
-    path = rm.plan(checker, start, goal)
-    assert path is not None and len(path) > 2
-    np.testing.assert_allclose(path[0], start)
-    np.testing.assert_allclose(path[-1], goal)
-    assert all(checker.is_free(q) for q in densify(path, DENSE_STEP_RAD))
-    assert rm.status[1] == 0  # the colliding edge 1-2 was passed over, not checked
-    assert not _Balls((0.125, 0.075)).is_free(nodes[1] + 0.25 * (nodes[2] - nodes[1]))  # it does collide

@@ -6,11 +6,9 @@ setup's content, then each query costs a graph search and the validation of the 
   checked densely (at ``DENSE_STEP_RAD`` per joint, the collision check at the margin) the first time a path uses
   it, and its verdict is remembered.
 * Query: the straight segment first; else start and goal are joined to their nearest nodes by checked segments,
-  Dijkstra over the edges not known to collide, the midpoint of each unchecked edge of that route checked (a
-  colliding one is marked and the search repeated), then a walk along the route that shortcuts where it can (a
-  later point joined straight when that segment is free) and checks a route edge only where the path keeps it
-  (a colliding one is marked and the search repeated). Every segment of the returned path passed the dense
-  check: that is the re-validation; edges a shortcut passes over are never checked (docs/planning.md section 4).
+  Dijkstra over the edges not known to collide, the path's unchecked edges checked in order (a colliding one is
+  marked and the search repeated), and finally shortcuts (a later point joined straight when that segment is
+  free). Every segment of the returned path passed the dense check: that is the re-validation.
 * A query the roadmap cannot answer falls back to the caller's planner (OMPL RRTConnect).
 
 Cache: ``$MAGTWIN_HOME/cache/roadmaps/<key>.npz``, the key a SHA-256 of the scene file, the setup (tool, sensor,
@@ -123,16 +121,11 @@ class Roadmap:
         s, g = self._connect(checker, q_start), self._connect(checker, q_goal)
         if s is None or g is None:
             return None
-        for _ in range(MAX_REPAIRS):
-            route = self._route(s, g)
-            if route is None:
-                return None
-            if not self._probe(checker, route):
-                continue  # an edge's midpoint collides: it is blocked, search again
-            path = self._walk(checker, np.vstack([q_start, self.nodes[route], q_goal]), route)
-            if path is not None:
-                return path
-        return None
+        nodes = self._search(checker, s, g)
+        if nodes is None:
+            return None
+        path = np.vstack([q_start, self.nodes[nodes], q_goal])
+        return self._shortcut(checker, path)
 
     def _connect(self, checker, q) -> int | None:
         """The nearest node a free segment reaches from q."""
@@ -145,61 +138,44 @@ class Roadmap:
     def _block(self, edges) -> None:
         self._graph.data[self._slots[edges].ravel()] = np.inf
 
-    def _route(self, s: int, g: int) -> list[int] | None:
-        """Node indices of the shortest route from s to g over the edges not known to collide (nothing checked)."""
-        dist, pred = dijkstra(self._graph, indices=s, return_predecessors=True)
-        if not np.isfinite(dist[g]):
-            return None
-        route = [g]
-        while route[-1] != s:
-            route.append(int(pred[route[-1]]))
-        return route[::-1]
+    def _search(self, checker, s: int, g: int) -> list[int] | None:
+        """Node indices from s to g over edges not known to collide, checking the unchecked ones it uses."""
+        for _ in range(MAX_REPAIRS):
+            dist, pred = dijkstra(self._graph, indices=s, return_predecessors=True)
+            if not np.isfinite(dist[g]):
+                return None
+            route = [g]
+            while route[-1] != s:
+                route.append(int(pred[route[-1]]))
+            route.reverse()
+            if self._check_route(checker, route):
+                return route
+        return None
 
-    def _edge(self, a: int, b: int) -> int:
-        return self._index[(min(a, b), max(a, b))]
-
-    def _learn(self, k: int, free: bool) -> bool:
-        self.checked += 1
-        self.dirty = True
-        self.status[k] = 1 if free else -1
-        if not free:
-            self._block([k])
-        return free
-
-    def _probe(self, checker, route) -> bool:
-        """The midpoint of every unchecked edge of the route: one check each finds most colliding edges before
-        any work is spent on the route (a colliding midpoint is a colliding sample: the edge is blocked)."""
-        ok = True
+    def _check_route(self, checker, route) -> bool:
         for a, b in zip(route[:-1], route[1:]):
-            k = self._edge(a, b)
-            if self.status[k] == 0 and not checker.is_free(0.5 * (self.nodes[a] + self.nodes[b])):
-                ok = self._learn(k, False)
-        return ok and all(self.status[self._edge(a, b)] >= 0 for a, b in zip(route[:-1], route[1:]))
+            k = self._index[(min(a, b), max(a, b))]
+            if self.status[k] == 0:
+                self.checked += 1
+                self.dirty = True
+                self.status[k] = 1 if _free_segment(checker, self.nodes[a], self.nodes[b]) else -1
+            if self.status[k] < 0:
+                self._block([k])
+                return False
+        return True
 
-    def _walk(self, checker, points: np.ndarray, route: list[int]) -> np.ndarray | None:
-        """Greedy shortcuts that check only what the path keeps: from each kept point, the farthest of the next
-        SHORTCUT_WINDOW points a free straight segment reaches; the step to the very next point follows a roadmap
-        edge, checked then if it never was (its verdict remembered), or the start's or goal's connection (checked
-        by ``_connect``). An edge that collides is blocked and None returned: the caller searches again. Edges a
-        shortcut passes over are never checked, which is where this saves over validating the route first."""
-        last, out, i = len(points) - 1, [points[0]], 0
-        while i < last:
-            for j in range(min(last, i + SHORTCUT_WINDOW), i, -1):
-                if j == i + 1:
-                    if 0 < i < last - 1 and not self._edge_free(checker, route[i - 1], route[i]):
-                        return None
-                elif not _free_segment(checker, points[i], points[j]):
-                    continue
-                out.append(points[j])
-                i = j
-                break
+    @staticmethod
+    def _shortcut(checker, path: np.ndarray) -> np.ndarray:
+        """Greedy shortcuts: from each kept point, the farthest of the next SHORTCUT_WINDOW points a free straight
+        segment reaches (the whole route's ends are already known not to see each other)."""
+        out, i = [path[0]], 0
+        while i < len(path) - 1:
+            for j in range(min(len(path) - 1, i + SHORTCUT_WINDOW), i, -1):
+                if j == i + 1 or _free_segment(checker, path[i], path[j]):
+                    out.append(path[j])
+                    i = j
+                    break
         return np.array(out)
-
-    def _edge_free(self, checker, a: int, b: int) -> bool:
-        k = self._edge(a, b)
-        if self.status[k] == 0:
-            return self._learn(k, _free_segment(checker, self.nodes[a], self.nodes[b]))
-        return self.status[k] > 0
 
 
 def sample_free(checker, joint_range, n: int, seed: int) -> np.ndarray:
