@@ -18,7 +18,7 @@ class MotionStopped(MagtwinError):
 
 
 def gated_path(twin, gate, q_now, q_target, speed: float, *, planner: str = DEFAULT_PLANNER,
-               timeout_s: float = 1.0, where: str = "") -> np.ndarray:
+               timeout_s: float | None = None, where: str = "") -> np.ndarray:
     """The via-points (M, 6) of a collision-free path from ``q_now`` to ``q_target``, each passed by ``gate``
     (``UnsafeMotion`` otherwise); an empty array when the arm is already there. An arm at rest inside the
     margin but touching nothing first takes the gated escape (``escape_via``), then the planned path."""

@@ -242,7 +242,7 @@ class Toucher:
 
     def _transit(self, q_goal) -> None:
         q_now = self.robot.joints()
-        plan = plan_path(self.gate.checker, self.twin.planning_range, q_now, q_goal, timeout_s=2.0)
+        plan = plan_path(self.gate.checker, self.twin.planning_range, q_now, q_goal)
         if not plan.ok:
             raise TouchError(f"no collision-free way to the stand-off pose ({plan.reason})")
         via = self.gate.check(q_now, densify(plan.path, TRANSIT_STEP_RAD)[1:], self.speed, "touch transit")

@@ -23,14 +23,10 @@ def test_random_problems_give_densely_valid_paths(scene, planner, rng):
     t = Twin(Setup(scene=scene))
     checker = CollisionChecker(t.assembly)
     verify = CollisionChecker(Twin(Setup(scene=scene)).assembly)  # independent model and data
-    problems = []  # pairs whose straight segment collides, so the planner has work to do
-    while len(problems) < 10:
-        a, b = _free_configs(t, checker, rng, 2)
-        if first_collision(checker, np.stack([a, b])) is not None:
-            problems.append((a, b))
+    problems = _hard_problems(t, checker, rng, 10)  # pairs whose straight segment collides: work to do
     solved = planned = 0
     for a, b in problems:
-        r = plan_path(checker, t.planning_range, a, b, planner, timeout_s=1.0)
+        r = plan_path(checker, t.planning_range, a, b, planner)
         if not r.ok:
             continue
         solved += 1
@@ -43,6 +39,41 @@ def test_random_problems_give_densely_valid_paths(scene, planner, rng):
         assert np.all(dense >= t.joint_range[:, 0] - 1e-9) and np.all(dense <= t.joint_range[:, 1] + 1e-9)
     assert solved >= 9
     assert planned == solved  # every solved problem went around an obstacle
+
+
+def _hard_problems(t, checker, rng, n):
+    out = []
+    while len(out) < n:
+        a, b = _free_configs(t, checker, rng, 2)
+        if first_collision(checker, np.stack([a, b])) is not None:
+            out.append((a, b))
+    return out
+
+
+def test_an_ompl_plan_is_the_same_whatever_the_process_planned_before(rng):
+    """OMPL is reseeded per query and stopped by a count: planning another query in between (which draws from
+    OMPL's random numbers) leaves the first query's path exactly as it was."""
+    t = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(t.assembly)
+    (a, b), (c, d) = _hard_problems(t, checker, rng, 2)
+    first = plan_path(checker, t.planning_range, a, b, "RRTConnect")
+    plan_path(checker, t.planning_range, c, d, "RRTConnect", seed=5)
+    again = plan_path(checker, t.planning_range, a, b, "RRTConnect")
+    assert first.ok and again.ok
+    np.testing.assert_array_equal(first.path, again.path)
+
+
+def test_an_ompl_attempt_ends_after_its_iteration_budget_not_a_time(rng, monkeypatch):
+    from twin.planning import paths
+
+    t = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(t.assembly)
+    (a, b), = _hard_problems(t, checker, rng, 1)
+    monkeypatch.setitem(paths.OMPL_ITERATIONS, "RRTConnect", 0)
+    r = plan_path(checker, t.planning_range, a, b, "RRTConnect")
+    assert not r.ok and "found no path in 0 iterations" in r.reason
+    ptc = paths._budget(3, None)
+    assert [ptc() for _ in range(5)] == [False, False, False, True, True]
 
 
 def test_densify_bounds_the_joint_step():

@@ -97,7 +97,9 @@ def _motion_commands(sub) -> None:
     add_field_or_distance(p)
     p.add_argument("--step-deg", type=STEP, default=10.0, help="grid step for octant/full (default 10)")
     _planner(p)
-    p.add_argument("--timeout-s", type=number(0, 60, open_lo=True), default=1.0, help="planning time per motion (default 1)")
+    p.add_argument("--timeout-s", type=number(0, 60, open_lo=True), default=None,
+                   help="a wall-clock cap on each motion's planning (default none: a fixed iteration budget, so the "
+                        "same plan on any machine)")
     _order(p)
     p.add_argument("--out", required=True, metavar="PLAN.json", help="the plan file to write")
 

@@ -307,12 +307,12 @@ def collisions(setup, *, field_T=None, distance_m=None, sphere="octant", alpha_y
 
 
 def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_deg=10.0, planner="roadmap",
-         timeout_s=1.0, rerun=None, order="tour") -> JobResult:
+         timeout_s=None, rerun=None, order="tour") -> JobResult:
     """Collision-free motion through a sequence of pose targets, written as a plan file; ``order``: ``tour``
     (least arm time) or ``meander`` (the grid's, the paper's; a targets file's own)."""
     if planner not in PLANNERS:
         raise ConfigError(f"--planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
-    if not (math.isfinite(timeout_s) and 0 < timeout_s <= 60):
+    if timeout_s is not None and not (math.isfinite(timeout_s) and 0 < timeout_s <= 60):
         raise ConfigError(f"--timeout-s must be in (0, 60] s, got {timeout_s:g}")
     check_replaceable(out, is_plan_file, "plan file")
     if targets in SPHERES:

@@ -58,15 +58,36 @@ def first_collision(checker: CollisionChecker, path: np.ndarray, max_step_rad: f
     return None
 
 
-_ompl_seeded = False
+# Each planner's budget per attempt, in evaluations of its termination condition (one per growth step): counted,
+# not timed, so a plan is the same on a loaded or a slow machine (docs/planning.md section 3); each is about 2 s of
+# a query that exhausts it on the reference machine (speed_ref 33; LBKPIECE1's steps are cheaper).
+OMPL_ITERATIONS = {"RRTConnect": 5_000, "LBKPIECE1": 50_000}
+SIMPLIFY_ROUNDS = 500  # PathSimplifier evaluations of its termination condition (it converges within ~70)
 
 
-def _seed_ompl_once(ou, seed: int | None) -> None:
-    """OMPL takes a seed only before its first random number in a process; later calls would only warn."""
-    global _ompl_seeded
-    if seed is not None and not _ompl_seeded:
-        ou.RNG.setSeed(seed + 1)
-    _ompl_seeded = True
+def _budget(iterations: int, timeout_s: float | None):
+    """OMPL's termination condition: after ``iterations`` evaluations, or ``timeout_s`` of wall time if given
+    (only a caller's cap; without one a plan does not depend on the machine's speed)."""
+    from ompl import base as ob
+
+    count = [0]
+    deadline = None if timeout_s is None else time.perf_counter() + timeout_s
+
+    def done() -> bool:
+        count[0] += 1
+        return count[0] > iterations or (deadline is not None and time.perf_counter() > deadline)
+
+    return ob.PlannerTerminationCondition(done)
+
+
+def _seed_ompl(ou, seed: int | None) -> None:
+    """Every planner and sampler allocated after this draws from ``seed``'s sequence: the same query plans the
+    same path whatever this process planned before (OMPL logs a harmless error when reseeded; it is silenced)."""
+    if seed is None:
+        return
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    ou.RNG.setSeed(seed + 1)
+    ou.setLogLevel(ou.LogLevel.LOG_ERROR)
 
 
 _ROADMAPS: dict = {}
@@ -95,7 +116,7 @@ def save_roadmaps() -> None:
 
 
 def plan_path(checker: CollisionChecker, joint_range: np.ndarray, q_start, q_goal, planner: str = DEFAULT_PLANNER,
-              timeout_s: float = 1.0, seed: int | None = 0) -> PlanResult:
+              timeout_s: float | None = None, seed: int | None = 0) -> PlanResult:
     """A collision-free path between two configurations, planned in this process.
 
     Parameters
@@ -108,10 +129,11 @@ def plan_path(checker: CollisionChecker, joint_range: np.ndarray, q_start, q_goa
         The ends (rad).
     planner : {"roadmap", "RRTConnect", "LBKPIECE1"}
         ``roadmap`` answers from the setup's cached lazy roadmap and falls back to RRTConnect.
-    timeout_s : float
-        Per OMPL attempt (OMPL holds the GIL meanwhile).
+    timeout_s : float, optional
+        A wall-clock cap per OMPL attempt (OMPL holds the GIL meanwhile). Without one an attempt ends after
+        ``OMPL_ITERATIONS`` iterations, and the same query gives the same path on any machine.
     seed : int or None
-        Seeds OMPL on the first call in a process.
+        OMPL's seed for this query (None: OMPL's own, which varies from run to run).
 
     Returns
     -------
@@ -145,7 +167,6 @@ def _ompl_path(checker, joint_range, q_start, q_goal, planner, timeout_s, seed, 
     from ompl import util as ou
 
     ou.setLogLevel(ou.LogLevel.LOG_ERROR)
-    _seed_ompl_once(ou, seed)
     space = ob.RealVectorStateSpace(6)
     bounds = ob.RealVectorBounds(6)
     for i, (lo, hi) in enumerate(joint_range):
@@ -168,17 +189,19 @@ def _ompl_path(checker, joint_range, q_start, q_goal, planner, timeout_s, seed, 
 
     resolution_rad = 0.02
     for attempt in range(1, 4):
+        _seed_ompl(ou, seed)
         ss = og.SimpleSetup(space)
         ss.setStateValidityChecker(valid)
         ss.getSpaceInformation().setStateValidityCheckingResolution(resolution_rad / extent)
         ss.setStartAndGoalStates(make_state(q_start), make_state(q_goal))
         si = ss.getSpaceInformation()
         ss.setPlanner(og.RRTConnect(si) if planner == "RRTConnect" else og.LBKPIECE1(si))
-        solved = ss.solve(timeout_s)
+        solved = ss.solve(_budget(OMPL_ITERATIONS[planner], timeout_s))
         if not solved or not ss.haveExactSolutionPath():
-            return PlanResult(False, np.empty((0, 6)), f"{planner} found no path in {timeout_s:g} s",
+            budget = f"{OMPL_ITERATIONS[planner]} iterations" + ("" if timeout_s is None else f" or {timeout_s:g} s")
+            return PlanResult(False, np.empty((0, 6)), f"{planner} found no path in {budget}",
                               planning_time_s=time.perf_counter() - t0, attempts=attempt)
-        ss.simplifySolution(min(0.2, timeout_s))
+        ss.simplifySolution(_budget(SIMPLIFY_ROUNDS, None))
         states = ss.getSolutionPath().getStates()
         path = np.array([[s[i] for i in range(6)] for s in states])
         path[0], path[-1] = q_start, q_goal
@@ -296,10 +319,10 @@ class PlannerProcess:
         self._proc = ctx.Process(target=_worker, args=(child, setup), daemon=True)
         self._proc.start()
 
-    def plan(self, q_start, q_goal, planner: str = DEFAULT_PLANNER, timeout_s: float = 1.0, seed: int | None = 0,
-             wait_s: float | None = None) -> PlanResult:
+    def plan(self, q_start, q_goal, planner: str = DEFAULT_PLANNER, timeout_s: float | None = None,
+             seed: int | None = 0, wait_s: float | None = None) -> PlanResult:
         self._conn.send((np.asarray(q_start, float), np.asarray(q_goal, float), planner, timeout_s, seed))
-        if not self._conn.poll(wait_s if wait_s is not None else 60 + 4 * timeout_s):
+        if not self._conn.poll(wait_s if wait_s is not None else 60 + 4 * (timeout_s or 5.0)):
             raise TimeoutError("planner process did not answer")
         kind, payload = self._conn.recv()
         if kind == "error":

@@ -81,7 +81,7 @@ def _ordered(stops: list, order: str, q_home) -> list:
     return [reachable[i] for i in order] + [s for s in stops if s.q is None]
 
 
-def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: float = 1.0, q_home=HOME,
+def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: float | None = None, q_home=HOME,
                   calibration: str | None = None, checker=None, progress=None, order: str = "given") -> Plan:
     """Chain collision-free motions through the stops that have joints, in order, into a plan.
 
@@ -93,8 +93,8 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
         The stops, in order.
     planner : {"roadmap", "RRTConnect", "LBKPIECE1"}
         The path planner.
-    timeout_s : float
-        Per motion.
+    timeout_s : float, optional
+        A wall-clock cap per motion's OMPL attempt (default none: ``plan_path``'s iteration budget, reproducible).
     q_home : array_like, shape (6,)
         Where the plan starts (rad).
     calibration : str, optional
