@@ -106,3 +106,24 @@ def test_ik_json_lists_every_branch_with_a_reason_checked_against_mujoco(tmp_pat
                 assert nearest >= margin - 1e-6
             elif b["reason"] == "scene_collision":
                 assert nearest < margin + 1e-6
+
+
+def test_the_roll_search_stops_only_where_no_roll_can_free_the_branch(rng):
+    """``_classify`` stops trying rolls at a collision that joint 6 does not move (``free_or_fixed``); trying
+    every roll, as before, finds the same first free roll, or none, on every configuration."""
+    from twin.kinematics.pose_ik import ROLLS
+
+    ik = PoseIK(Twin(Setup(scene="confocal")))
+    lo, hi = ik._range.T
+    moved = ik.checker.moved_by(5)
+    assert moved[ik.checker.assembly.robot_geoms].any() and not moved.all()  # the tool turns, the table does not
+    stopped = 0
+    for q in rng.uniform(lo, hi, (300, 6)):
+        rolls = [r for r in dict.fromkeys((q[5], *ROLLS)) if lo[5] <= r <= hi[5]]
+        reference = next((r for r in rolls if ik.checker.is_free(np.r_[q[:5], r])), None)
+        status = ik._classify(q, report=False)
+        assert status.free == (reference is not None)
+        if status.free:
+            assert status.q[5] == reference
+        stopped += ik.checker.free_or_fixed(q, moved) == (False, True)
+    assert stopped > 20  # the shortcut was taken, so the comparison tested it

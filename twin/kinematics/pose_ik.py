@@ -90,6 +90,7 @@ class PoseIK:
         self.reach_m = WRIST_REACH_M + float(np.hypot(g.axial + g.reach, g.offset)) + 1e-3
         self._moment_tool = twin.setup.tool.polarization_direction  # magnet frame = tool axes
         self._roll_sense = self._joint6_sense()
+        self._roll_moves = self.checker.moved_by(5)  # what joint 6 turns: the wrist's last body and the tool
 
     def _joint6_sense(self) -> float:
         """+1 when joint 6 turns the magnet frame positively about its own x axis, -1 otherwise."""
@@ -136,25 +137,35 @@ class PoseIK:
         q[5] = roll if self._range[5, 0] <= roll <= self._range[5, 1] else 0.0
         return q
 
-    def _classify(self, q, report: bool = True, fixed_roll: bool = False) -> BranchStatus:
+    def _classify(self, q, report: bool = True, fixed_roll: bool = False, in_range: bool | None = None) -> BranchStatus:
         """Free at one of a few rolls (the roll does not change an axial magnet's pose; a transverse magnet's
-        roll is ``fixed_roll``), or why not (with the collision report of the first roll tried when ``report``)."""
-        if not self._in_range(q):
+        roll is ``fixed_roll``), or why not (with the collision report of the first roll tried when ``report``).
+        ``in_range``: whether q is inside the planning range, when the caller knows it already."""
+        if not (self._in_range(q) if in_range is None else in_range):
             return BranchStatus(q, False, "joint_limits")
         first = None
-        for roll in (q[5],) if fixed_roll else (q[5], *ROLLS):
-            trial = q.copy()
-            trial[5] = roll
-            if not self._in_range(trial):
-                continue
-            if self.checker.is_free(trial):
+        for trial in self._rolled(q, (q[5],) if fixed_roll else (q[5], *ROLLS)):
+            free, fixed = self.checker.free_or_fixed(trial, self._roll_moves)
+            if free:
                 return BranchStatus(trial, True, None)
             first = trial if first is None else first
+            if fixed:  # a collision joint 6 does not move: no other roll frees it
+                break
         if not report:
             return BranchStatus(q, False, "collision")
         contacts = self.checker.check(first)
         reason = "self_collision" if all(c.self_collision for c in contacts.contacts) else "scene_collision"
         return BranchStatus(first, False, reason, contacts)
+
+    def _rolled(self, q, rolls):
+        """q at each of ``rolls`` inside joint 6's planning range, in order, each once (q's other joints are in
+        range; q's own roll is usually 0, which ROLLS also holds)."""
+        lo, hi = self._range[5]
+        for roll in dict.fromkeys(float(r) for r in rolls):
+            if lo <= roll <= hi:
+                trial = q.copy()
+                trial[5] = roll
+                yield trial
 
     def _all_branches(self, target_pos, target_axis) -> tuple[np.ndarray, IKResult | None]:
         """Every branch (q6 = 0) of one target, or the out-of-reach result."""
@@ -194,13 +205,18 @@ class PoseIK:
         """Every branch of one target with its free rolls, independent of any previous pose."""
         Q, failure = self._all_branches(target_pos, target_axis)
         free = np.zeros((len(Q), len(ROLLS)), bool)
+        lo, hi = self._range[5]
         for i, q in enumerate(Q):
             if not self._in_range(q):
                 continue
             for j, roll in enumerate(ROLLS):
+                if not lo <= roll <= hi:
+                    continue
                 trial = q.copy()
                 trial[5] = roll
-                free[i, j] = self._in_range(trial) and self.checker.is_free(trial)
+                free[i, j], fixed = self.checker.free_or_fixed(trial, self._roll_moves)
+                if fixed:  # a collision joint 6 does not move: every roll collides
+                    break
         if failure is None and not free.any():
             failure = self.solve(target_pos, target_axis)  # the same report a sequential solve gives from home
         return PoseCandidates(Q, free, failure)
@@ -237,8 +253,9 @@ class PoseIK:
         Q = np.array([self._with_roll(q, q_start) for q in b.q]).reshape(-1, 6)
         if moments is not None and len(Q):
             Q = self.with_moment(Q, np.asarray(moments, float).reshape(-1, 3)[b.target])
-        for t, q in zip(b.target, Q):
-            out[t].append(self._classify(q, reasons, fixed_roll=moments is not None))
+        inside = self._in_range(Q)  # all branches at once: one numpy call, not one per branch
+        for t, q, ok in zip(b.target, Q, inside):
+            out[t].append(self._classify(q, reasons, fixed_roll=moments is not None, in_range=bool(ok)))
         return out
 
 

@@ -34,9 +34,9 @@ class Clearance:
         d.qpos[self.assembly.joint_qpos] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
-        best = self.cap_m
-        for c in d.contact[: d.ncon]:
-            robot1, robot2 = self._robot[c.geom1], self._robot[c.geom2]
-            if robot1 != robot2 and (self._moving[c.geom1] or self._moving[c.geom2]):
-                best = min(best, float(c.dist))
-        return best
+        if d.ncon == 0:
+            return self.cap_m
+        con = d.contact  # the contacts' fields as arrays: one pass in numpy, not one per contact in Python
+        g1, g2 = con.geom1, con.geom2
+        pairs = (self._robot[g1] != self._robot[g2]) & (self._moving[g1] | self._moving[g2])
+        return min(self.cap_m, float(con.dist[pairs].min())) if pairs.any() else self.cap_m

@@ -75,11 +75,37 @@ class CollisionChecker:
             return c.dist < self.self_margin_m
         return True  # robot-scene: reported only within the margin, so it counts
 
+    def _counted(self) -> np.ndarray:
+        """Which of the current contacts count (``_counts`` over all of them at once), shape (ncon,)."""
+        con = self.data.contact
+        return ~self._is_robot[con.geom].all(axis=1) | (con.dist < self.self_margin_m)
+
     def is_free(self, q) -> bool:
         self._collide(q)
+        return self.data.ncon == 0 or not self._counted().any()
+
+    def free_or_fixed(self, q, moved: np.ndarray) -> tuple[bool, bool]:
+        """(free at q, fixed): when not free, ``fixed`` says whether a counted contact is between two geoms
+        outside ``moved`` (a mask over the geoms). Such a pair keeps its distance whatever joints move only the
+        ``moved`` geoms, so no change of those joints frees the configuration (the pose IK's roll search)."""
+        self._collide(q)
         if self.data.ncon == 0:
-            return True
-        return not any(self._counts(c) for c in self.data.contact[: self.data.ncon])
+            return True, False
+        counted = self._counted()
+        if not counted.any():
+            return True, False
+        return False, bool((counted & ~moved[self.data.contact.geom].any(axis=1)).any())
+
+    def moved_by(self, joint_index: int) -> np.ndarray:
+        """The geoms whose pose depends on arm joint ``joint_index`` (0-5): those of its body and every body
+        below it (the tool included), as a mask over the geoms."""
+        m = self.model
+        joint = int(np.flatnonzero(m.jnt_qposadr == self.assembly.joint_qpos[joint_index])[0])
+        top = m.jnt_bodyid[joint]
+        below = np.zeros(m.nbody, bool)
+        for b in range(m.nbody):  # parents come before their children in MuJoCo's body order
+            below[b] = b == top or (b > 0 and below[m.body_parentid[b]])
+        return below[m.geom_bodyid]
 
     def free_mask(self, Q) -> np.ndarray:
         is_free = self.is_free
