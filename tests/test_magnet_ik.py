@@ -191,9 +191,8 @@ def test_a_target_the_kernel_leaves_over_goes_to_numpy(twin, solver, kernel, mon
 
 
 def test_without_the_kernel_the_numpy_path_runs(twin, kernel, monkeypatch):
-    saved = dict(kernel._state)
     try:
-        kernel._state.clear()
+        kernel._loaded.forget()
         monkeypatch.setenv("MAGTWIN_IK_ENGINE", "python")
         assert kernel.ik_engine() == "python" and "MAGTWIN_IK_ENGINE" in kernel.unavailable_reason()
         Q, pos, axis = _fk_made(twin, 20, seed=8)
@@ -203,5 +202,5 @@ def test_without_the_kernel_the_numpy_path_runs(twin, kernel, monkeypatch):
         with pytest.raises(ValueError, match="engine"):
             MagnetIK(twin.assembly, engine="fortran")
     finally:
-        kernel._state.clear()
-        kernel._state.update(saved)
+        monkeypatch.delenv("MAGTWIN_IK_ENGINE", raising=False)
+        kernel._loaded.forget()  # the next use loads the built kernel again

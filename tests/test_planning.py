@@ -63,6 +63,44 @@ def test_an_ompl_plan_is_the_same_whatever_the_process_planned_before(rng):
     np.testing.assert_array_equal(first.path, again.path)
 
 
+def test_a_roadmap_query_gives_the_same_path_from_a_warm_cache_as_from_a_fresh_one(rng, tmp_path):
+    """What earlier queries taught the roadmap spares checks but never steers a search: a query answered after
+    twenty others (and after a reload from the disk cache) is answered with the fresh roadmap's path."""
+    from twin.planning.roadmap import Roadmap
+
+    t = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(t.assembly)
+    problems = _hard_problems(t, checker, rng, 21)
+    fresh = Roadmap.for_setup(checker, t.planning_range, cache_dir=tmp_path / "fresh")
+    first = fresh.plan(checker, *problems[0])
+    warm = Roadmap.for_setup(checker, t.planning_range, cache_dir=tmp_path / "warm")
+    for a, b in problems[1:]:
+        warm.plan(checker, a, b)
+    warm.save()
+    learnt = warm.checked
+    reloaded = Roadmap.for_setup(checker, t.planning_range, cache_dir=tmp_path / "warm")
+    assert learnt > 0 and np.array_equal(reloaded.status, warm.status)
+    for roadmap in (warm, reloaded):
+        again = roadmap.plan(checker, *problems[0])
+        np.testing.assert_array_equal(first, again)
+    assert np.isfinite(reloaded._graph.data).sum() == np.isfinite(fresh._graph.data).sum()  # nothing left aside
+
+
+def test_the_roadmap_build_leaves_out_edges_whose_probes_collide(tmp_path):
+    from twin.planning.roadmap import PROBED_OUT, PROBES, Roadmap, _free_segment
+
+    t = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(t.assembly)
+    rm = Roadmap.for_setup(checker, t.planning_range, cache_dir=tmp_path)
+    out = np.flatnonzero(rm.status == PROBED_OUT)
+    assert 0.005 < len(out) / len(rm.edges) < 0.2
+    for k in out[:20]:
+        a, b = rm.nodes[rm.edges[k]]
+        assert not all(checker.is_free(a + f * (b - a)) for f in PROBES)
+        assert not _free_segment(checker, a, b)
+    assert not np.isfinite(rm._graph.data[rm._slots[out].ravel()]).any()
+
+
 def test_an_ompl_attempt_ends_after_its_iteration_budget_not_a_time(rng, monkeypatch):
     from twin.planning import paths
 

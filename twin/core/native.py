@@ -15,6 +15,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 
@@ -50,3 +51,28 @@ def build_library(cc: str, source: Path, target: Path, flags: list[str], librari
     except (OSError, subprocess.SubprocessError) as err:
         return f"{source.name} could not be built: {err}"
     return None
+
+
+class LoadedOnce:
+    """A native part built and loaded at most once per process, thread-safe: ``get()`` is what ``build_and_load``
+    returned (the loaded part, or None), ``reason()`` why it is None; ``forget()`` makes the next ``get()`` build
+    and load again (tests that switch engines)."""
+
+    def __init__(self, build_and_load):
+        self._build_and_load = build_and_load
+        self._lock = threading.Lock()
+        self._result: tuple | None = None
+
+    def get(self):
+        with self._lock:
+            if self._result is None:
+                self._result = self._build_and_load()
+            return self._result[0]
+
+    def reason(self) -> str | None:
+        self.get()
+        return self._result[1]
+
+    def forget(self) -> None:
+        with self._lock:
+            self._result = None

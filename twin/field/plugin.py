@@ -11,7 +11,6 @@ C compiler (or with ``MAGTWIN_FIELD_ENGINE=python``) nothing is built and the tw
 from __future__ import annotations
 
 import os
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +27,6 @@ RECORD = 19  # numbers per source record (the C file's RECORD)
 KIND_CYLINDER, KIND_CUBOID, KIND_DIPOLE = 0, 1, 2
 SENSOR_NAMES = {"sensor": "B_sensor", "world": "B_world"}
 
-_lock = threading.Lock()
-_state: dict = {}  # "library": the loaded path (or None when unavailable), "why": the reason
 
 
 def field_engine() -> str:
@@ -39,15 +36,11 @@ def field_engine() -> str:
 
 def plugin_library() -> Path | None:
     """The loaded plugin library (built first if needed), or None when it cannot be: see ``unavailable_reason``."""
-    with _lock:
-        if "library" not in _state:
-            _state["library"], _state["why"] = _build_and_load()
-        return _state["library"]
+    return _loaded.get()
 
 
 def unavailable_reason() -> str | None:
-    plugin_library()
-    return _state.get("why")
+    return _loaded.reason()
 
 
 def _build_and_load() -> tuple[Path | None, str | None]:
@@ -163,3 +156,6 @@ class BatchedField:
             out[2][rows], out[3][rows] = xpos[:k, a.magnet_site], xmat[:k, a.magnet_site].reshape(k, 3, 3)
             out[4][rows], out[5][rows] = data[:k, s:s + 3], data[:k, w:w + 3]
         return tuple(out)
+
+
+_loaded = native.LoadedOnce(_build_and_load)  # the loaded library's path (or None) and why not

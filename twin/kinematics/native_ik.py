@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +22,6 @@ MAX_PSI = 512  # the C file's MAX_PSI: a finer 1-D grid runs on the numpy path
 LOCAL_CAP = 1024  # brackets one target may have (the C file's buffer); more: that target runs on the numpy path
 ROWS_PER_TARGET = 8  # the output buffer's first guess (a target has 2-8 roots; the kernel resumes when it is full)
 
-_lock = threading.Lock()
-_state: dict = {}
 
 _double_p = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
 _int_p = np.ctypeslib.ndpointer(np.int32, flags="C_CONTIGUOUS")
@@ -37,15 +34,11 @@ def ik_engine() -> str:
 
 def kernel():
     """The loaded kernel's solve function (built first if needed), or None; ``unavailable_reason`` says why."""
-    with _lock:
-        if "solve" not in _state:
-            _state["solve"], _state["why"] = _build_and_load()
-        return _state["solve"]
+    return _loaded.get()
 
 
 def unavailable_reason() -> str | None:
-    kernel()
-    return _state.get("why")
+    return _loaded.reason()
 
 
 def _build_and_load():
@@ -92,3 +85,6 @@ def roots(constants: np.ndarray, n_psi: int, centres: np.ndarray, axes: np.ndarr
         start = nxt.value
     target, branch, q, residual = (np.concatenate(p) for p in zip(*parts))
     return target.astype(np.intp), branch.astype(np.intp), q, residual
+
+
+_loaded = native.LoadedOnce(_build_and_load)  # the kernel's solve function (or None) and why not

@@ -250,7 +250,9 @@ class PoseIK:
         "collision", which is quicker)."""
         b: Branches = self.analytic.solve(centres, axes)
         out: list[list[BranchStatus]] = [[] for _ in range(b.n_targets)]
-        Q = np.array([self._with_roll(q, q_start) for q in b.q]).reshape(-1, 6)
+        Q = np.array(b.q, float).reshape(-1, 6)
+        if len(Q):
+            Q[:, 5] = self._with_roll(Q[0], q_start)[5]  # one roll for all: q_start's, or 0
         if moments is not None and len(Q):
             Q = self.with_moment(Q, np.asarray(moments, float).reshape(-1, 3)[b.target])
         inside = self._in_range(Q)  # all branches at once: one numpy call, not one per branch

@@ -91,10 +91,12 @@ class CollisionChecker:
         self._collide(q)
         if self.data.ncon == 0:
             return True, False
-        counted = self._counted()
+        con = self.data.contact
+        pairs = con.geom
+        counted = ~self._is_robot[pairs].all(axis=1) | (con.dist < self.self_margin_m)
         if not counted.any():
             return True, False
-        return False, bool((counted & ~moved[self.data.contact.geom].any(axis=1)).any())
+        return False, bool((counted & ~moved[pairs].any(axis=1)).any())
 
     def moved_by(self, joint_index: int) -> np.ndarray:
         """The geoms whose pose depends on arm joint ``joint_index`` (0-5): those of its body and every body

@@ -2,13 +2,18 @@
 setup's content, then each query costs a graph search and the validation of the few edges it uses.
 
 * Build: ``N_NODES`` collision-free configurations sampled in the planning range (seeded), each joined to its
-  ``K`` nearest neighbours (joint-space distance). Edges are not checked at build time (lazy): an edge is
-  checked densely (at ``DENSE_STEP_RAD`` per joint, the collision check at the margin) the first time a path uses
-  it, and its verdict is remembered.
+  ``K`` nearest neighbours (joint-space distance), and every edge probed at the fractions ``PROBES``: an edge
+  with a colliding probe is out of the roadmap. Edges are otherwise not checked at build time (lazy): an edge is
+  checked densely (at ``DENSE_STEP_RAD`` per joint, the collision check at the margin) the first time a path
+  keeps it, and its verdict is remembered.
 * Query: the straight segment first; else start and goal are joined to their nearest nodes by checked segments,
-  Dijkstra over the edges not known to collide, the path's unchecked edges checked in order (a colliding one is
-  marked and the search repeated), and finally shortcuts (a later point joined straight when that segment is
-  free). Every segment of the returned path passed the dense check: that is the re-validation.
+  Dijkstra over the roadmap's edges, then a walk along the route that shortcuts where it can (a later point
+  joined straight when that segment is free) and checks a route edge only where the path keeps it; a colliding
+  one is set aside for this query and the search repeated. Every segment of the returned path passed the dense
+  check: that is the re-validation; edges a shortcut passes over are never checked.
+* Reproducible: a query's answer depends only on the roadmap as built and the query. The verdicts remembered
+  from earlier queries spare their checks but never steer a search (an edge found colliding is set aside only
+  for the query that finds it), so a warm cache gives the path a fresh one gives (docs/planning.md section 3).
 * A query the roadmap cannot answer falls back to the caller's planner (OMPL RRTConnect).
 
 Cache: ``$MAGTWIN_HOME/cache/roadmaps/<key>.npz``, the key a SHA-256 of the scene file, the setup (tool, sensor,
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import deque
 from dataclasses import asdict
 from functools import lru_cache
 from pathlib import Path
@@ -32,15 +38,18 @@ from twin.bench.ned2 import DENSE_STEP_RAD
 N_NODES = 3000
 K = 12
 SEED = 11
-VERSION = 1
+VERSION = 2
+PROBES = (0.5, 0.25, 0.75)  # the fractions of every edge checked at build time
 MAX_REPAIRS = 60
 CONNECT_TRIES = 12
 SHORTCUT_WINDOW = 4
 
 
 def _free_segment(checker, a, b) -> bool:
-    """Every point of the segment a-b, at DENSE_STEP_RAD per joint, free; points checked coarse to fine (the
-    midpoint, then the quarters, ...) so that a colliding segment is usually rejected after a few checks."""
+    """Every point of the segment a-b, at DENSE_STEP_RAD per joint, free, for ends a and b known to be free
+    (every segment here joins nodes, sampled free, or a query's ends, checked first); the inner points are
+    checked coarse to fine (the midpoint, then the quarters, ...) so that a colliding segment is usually rejected
+    after a few checks."""
     n = max(1, int(np.ceil(np.max(np.abs(b - a)) / DENSE_STEP_RAD)))
     for i in _coarse_to_fine(n):
         if not checker.is_free(a + (i / n) * (b - a)):
@@ -49,20 +58,21 @@ def _free_segment(checker, a, b) -> bool:
 
 
 @lru_cache(maxsize=4096)
-def _coarse_to_fine(n: int) -> np.ndarray:
-    """1..n in bit-reversed (van der Corput) order of i / n, the end point first."""
-    i = np.arange(1, n + 1)
-    order = np.argsort([_radical_inverse(k) for k in range(n)], kind="stable")
-    return np.concatenate([[n], i[:-1][order[order < n - 1]]]) if n > 1 else i
+def _coarse_to_fine(n: int) -> tuple[int, ...]:
+    """The inner samples 1..n-1 of a segment cut into n steps, coarse to fine: the midpoint, then the midpoints
+    of both halves, and so on (breadth first)."""
+    out, halves = [], deque([(0, n)])
+    while halves:
+        lo, hi = halves.popleft()
+        if hi - lo > 1:
+            mid = (lo + hi) // 2
+            out.append(mid)
+            halves += [(lo, mid), (mid, hi)]
+    return tuple(out)
 
 
-def _radical_inverse(k: int) -> float:
-    x, f = 0.0, 0.5
-    while k:
-        x += f * (k & 1)
-        k >>= 1
-        f *= 0.5
-    return x
+# an edge's status: unknown, free or colliding when checked densely, or out of the roadmap (a build probe collides)
+UNKNOWN, FREE, COLLIDING, PROBED_OUT = 0, 1, -1, -2
 
 
 class Roadmap:
@@ -81,7 +91,8 @@ class Roadmap:
         rows = np.repeat(np.arange(n), np.diff(self._graph.indptr))
         where = {(int(r), int(c)): k for k, (r, c) in enumerate(zip(rows, self._graph.indices))}
         self._slots = np.array([[where[(int(a), int(b))], where[(int(b), int(a))]] for a, b in edges]).reshape(m, 2)
-        self._block(np.flatnonzero(status < 0))
+        self._weights = self._graph.data.copy()
+        self._block(np.flatnonzero(status == PROBED_OUT))
 
     # --- building and caching -----------------------------------------------------------------------------
     @classmethod
@@ -95,7 +106,7 @@ class Roadmap:
             pass
         nodes = sample_free(checker, joint_range, N_NODES, SEED)
         edges = knn_edges(nodes, K)
-        rm = cls(nodes, edges, np.zeros(len(edges), np.int8), key, path)
+        rm = cls(nodes, edges, probe_edges(checker, nodes, edges), key, path)
         rm.save()
         return rm
 
@@ -114,18 +125,28 @@ class Roadmap:
 
     # --- queries --------------------------------------------------------------------------------------------
     def plan(self, checker, q_start, q_goal) -> np.ndarray | None:
-        """A path (M, 6) whose every segment is collision-free when checked densely, or None."""
+        """A path (M, 6) whose every segment is collision-free when checked densely, or None (also when an end
+        is not free)."""
         q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
+        if not (checker.is_free(q_start) and checker.is_free(q_goal)):
+            return None
         if _free_segment(checker, q_start, q_goal):
             return np.stack([q_start, q_goal])
         s, g = self._connect(checker, q_start), self._connect(checker, q_goal)
         if s is None or g is None:
             return None
-        nodes = self._search(checker, s, g)
-        if nodes is None:
+        aside: list[int] = []  # edges found colliding in this query: out of its searches only
+        try:
+            for _ in range(MAX_REPAIRS):
+                route = self._route(s, g)
+                if route is None:
+                    return None
+                path = self._walk(checker, np.vstack([q_start, self.nodes[route], q_goal]), route, aside)
+                if path is not None:
+                    return path
             return None
-        path = np.vstack([q_start, self.nodes[nodes], q_goal])
-        return self._shortcut(checker, path)
+        finally:
+            self._graph.data[self._slots[aside].ravel()] = self._weights[self._slots[aside].ravel()]
 
     def _connect(self, checker, q) -> int | None:
         """The nearest node a free segment reaches from q."""
@@ -138,44 +159,59 @@ class Roadmap:
     def _block(self, edges) -> None:
         self._graph.data[self._slots[edges].ravel()] = np.inf
 
-    def _search(self, checker, s: int, g: int) -> list[int] | None:
-        """Node indices from s to g over edges not known to collide, checking the unchecked ones it uses."""
-        for _ in range(MAX_REPAIRS):
-            dist, pred = dijkstra(self._graph, indices=s, return_predecessors=True)
-            if not np.isfinite(dist[g]):
-                return None
-            route = [g]
-            while route[-1] != s:
-                route.append(int(pred[route[-1]]))
-            route.reverse()
-            if self._check_route(checker, route):
-                return route
-        return None
+    def _route(self, s: int, g: int) -> list[int] | None:
+        """Node indices of the shortest route from s to g over the edges in play (nothing checked)."""
+        dist, pred = dijkstra(self._graph, indices=s, return_predecessors=True)
+        if not np.isfinite(dist[g]):
+            return None
+        route = [g]
+        while route[-1] != s:
+            route.append(int(pred[route[-1]]))
+        return route[::-1]
 
-    def _check_route(self, checker, route) -> bool:
-        for a, b in zip(route[:-1], route[1:]):
-            k = self._index[(min(a, b), max(a, b))]
-            if self.status[k] == 0:
-                self.checked += 1
-                self.dirty = True
-                self.status[k] = 1 if _free_segment(checker, self.nodes[a], self.nodes[b]) else -1
-            if self.status[k] < 0:
-                self._block([k])
-                return False
-        return True
-
-    @staticmethod
-    def _shortcut(checker, path: np.ndarray) -> np.ndarray:
-        """Greedy shortcuts: from each kept point, the farthest of the next SHORTCUT_WINDOW points a free straight
-        segment reaches (the whole route's ends are already known not to see each other)."""
-        out, i = [path[0]], 0
-        while i < len(path) - 1:
-            for j in range(min(len(path) - 1, i + SHORTCUT_WINDOW), i, -1):
-                if j == i + 1 or _free_segment(checker, path[i], path[j]):
-                    out.append(path[j])
-                    i = j
-                    break
+    def _walk(self, checker, points: np.ndarray, route: list[int], aside: list[int]) -> np.ndarray | None:
+        """Greedy shortcuts that check only what the path keeps: from each kept point, the farthest of the next
+        SHORTCUT_WINDOW points a free straight segment reaches; the step to the very next point follows a roadmap
+        edge, checked then (its verdict remembered), or the start's or goal's connection (checked by
+        ``_connect``). An edge that collides is set aside and None returned: the caller searches again."""
+        last, out, i = len(points) - 1, [points[0]], 0
+        while i < last:
+            for j in range(min(last, i + SHORTCUT_WINDOW), i, -1):
+                if j == i + 1:
+                    if 0 < i < last - 1 and not self._edge_free(checker, route[i - 1], route[i]):
+                        k = self._edge(route[i - 1], route[i])
+                        aside.append(k)
+                        self._block([k])
+                        return None
+                elif not _free_segment(checker, points[i], points[j]):
+                    continue
+                out.append(points[j])
+                i = j
+                break
         return np.array(out)
+
+    def _edge(self, a: int, b: int) -> int:
+        return self._index[(min(a, b), max(a, b))]
+
+    def _edge_free(self, checker, a: int, b: int) -> bool:
+        """The edge's dense verdict: remembered, or checked now and remembered."""
+        k = self._edge(a, b)
+        if self.status[k] == UNKNOWN:
+            self.checked += 1
+            self.dirty = True
+            self.status[k] = FREE if _free_segment(checker, self.nodes[a], self.nodes[b]) else COLLIDING
+        return self.status[k] == FREE
+
+
+def probe_edges(checker, nodes: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Each edge's status after the build's probes: PROBED_OUT where a probe at one of PROBES collides (most
+    colliding edges: a search never has to find them), else UNKNOWN."""
+    status = np.full(len(edges), UNKNOWN, np.int8)
+    a, b = nodes[edges[:, 0]], nodes[edges[:, 1]]
+    for f in PROBES:
+        todo = np.flatnonzero(status == UNKNOWN)
+        status[todo[~checker.free_mask(a[todo] + f * (b[todo] - a[todo]))]] = PROBED_OUT
+    return status
 
 
 def sample_free(checker, joint_range, n: int, seed: int) -> np.ndarray:
