@@ -245,7 +245,9 @@ def _set_margins(spec: mujoco.MjSpec, setup: Setup) -> None:
     # MuJoCo 4.0.1's midphase (per-body bounding-volume trees) misses pairs that are within the gap but not
     # yet overlapping: a tilted magnet 4 mm above the table was reported free
     # (tests/test_collision.py::test_a_pose_just_inside_the_margin_is_not_free). Without it, every pair that
-    # passes the bounding-sphere test goes to the narrowphase, which honours the gap.
+    # passes the bounding-sphere test goes to the narrowphase, which honours the gap. Re-checked on MuJoCo 4.2.0:
+    # with the midphase, checks are 20 % faster and agree on 20 000 random poses, but at 1 of 1200 poses bisected
+    # to the margin's edge a magnet 5 mm from the breadboard still reads free; so it stays off.
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
 
 
