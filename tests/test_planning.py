@@ -86,6 +86,26 @@ def test_a_roadmap_query_gives_the_same_path_from_a_warm_cache_as_from_a_fresh_o
     assert np.isfinite(reloaded._graph.data).sum() == np.isfinite(fresh._graph.data).sum()  # nothing left aside
 
 
+def test_a_start_in_a_pocket_no_roadmap_node_sees_escapes_through_a_small_tree(tmp_path):
+    """A free start none of whose nearest nodes is in straight sight (1 in about 400 random configurations of the
+    confocal scene) is joined to the roadmap by the escape tree: a densely free path, the same one twice."""
+    from twin.planning.roadmap import Roadmap
+
+    t = Twin(Setup(scene="confocal"))
+    checker = CollisionChecker(t.assembly)
+    rm = Roadmap.for_setup(checker, t.planning_range, cache_dir=tmp_path)
+    rng = np.random.default_rng(7)
+    configs = _free_configs(t, checker, rng, 2000)
+    pocket = next(q for q in configs if rm._connect(checker, q) is None)
+    goal = next(q for q in configs if first_collision(checker, np.stack([pocket, q])) is not None)
+    path = rm.plan(checker, pocket, goal)
+    assert path is not None
+    np.testing.assert_array_equal(path[0], pocket)
+    np.testing.assert_array_equal(path[-1], goal)
+    assert checker.free_mask(densify(path, DENSE_STEP_RAD)).all()
+    np.testing.assert_array_equal(rm.plan(checker, pocket, goal), path)
+
+
 def test_the_roadmap_build_leaves_out_edges_whose_probes_collide(tmp_path):
     from twin.planning.roadmap import PROBED_OUT, PROBES, Roadmap, _free_segment
 

@@ -64,9 +64,13 @@ class CollisionChecker:
         self.self_margin_m = self_margin_m
         self._is_robot = np.zeros(self.model.ngeom, bool)
         self._is_robot[assembly.robot_geoms] = True
+        adr = np.asarray(assembly.joint_qpos)
+        # the arm's qpos as a slice when its addresses are consecutive (they are in every model we build): a
+        # slice assignment is a few microseconds cheaper than a fancy-indexed one, at every check
+        self._qpos = slice(int(adr[0]), int(adr[0]) + 6) if np.array_equal(adr, adr[0] + np.arange(6)) else adr
 
     def _collide(self, q) -> None:
-        self.data.qpos[self.assembly.joint_qpos] = q
+        self.data.qpos[self._qpos] = q
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_collision(self.model, self.data)
 

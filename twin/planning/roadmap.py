@@ -43,6 +43,9 @@ PROBES = (0.5, 0.25, 0.75)  # the fractions of every edge checked at build time
 MAX_REPAIRS = 60
 CONNECT_TRIES = 12
 SHORTCUT_WINDOW = 4
+ESCAPE_ITERATIONS = 3000  # the pocket escape's samples (a pocket measured took 760-1200)
+ESCAPE_STEP_RAD = 0.05
+ESCAPE_LOOKS = 3  # roadmap nodes each new tree node tries to see
 
 
 def _free_segment(checker, a, b) -> bool:
@@ -51,10 +54,18 @@ def _free_segment(checker, a, b) -> bool:
     checked coarse to fine (the midpoint, then the quarters, ...) so that a colliding segment is usually rejected
     after a few checks."""
     n = max(1, int(np.ceil(np.max(np.abs(b - a)) / DENSE_STEP_RAD)))
-    for i in _coarse_to_fine(n):
-        if not checker.is_free(a + (i / n) * (b - a)):
+    if n < 2:
+        return True
+    is_free = checker.is_free
+    for q in a + _fractions(n)[:, None] * (b - a):  # all samples at once: the same numbers, less Python per check
+        if not is_free(q):
             return False
     return True
+
+
+@lru_cache(maxsize=4096)
+def _fractions(n: int) -> np.ndarray:
+    return np.array(_coarse_to_fine(n)) / n
 
 
 @lru_cache(maxsize=4096)
@@ -132,21 +143,29 @@ class Roadmap:
             return None
         if _free_segment(checker, q_start, q_goal):
             return np.stack([q_start, q_goal])
-        s, g = self._connect(checker, q_start), self._connect(checker, q_goal)
-        if s is None or g is None:
+        start, goal = self._reach(checker, q_start), self._reach(checker, q_goal)
+        if start is None or goal is None:
             return None
+        (head, s), (tail, g) = start, goal
         aside: list[int] = []  # edges found colliding in this query: out of its searches only
         try:
             for _ in range(MAX_REPAIRS):
                 route = self._route(s, g)
                 if route is None:
                     return None
-                path = self._walk(checker, np.vstack([q_start, self.nodes[route], q_goal]), route, aside)
+                steps = [-1] * len(head) + [self._edge(a, b) for a, b in zip(route[:-1], route[1:])] + [-1] * len(tail)
+                path = self._walk(checker, np.vstack([head, self.nodes[route], tail[::-1]]), steps, aside)
                 if path is not None:
                     return path
             return None
         finally:
             self._graph.data[self._slots[aside].ravel()] = self._weights[self._slots[aside].ravel()]
+
+    def _reach(self, checker, q) -> tuple[np.ndarray, int] | None:
+        """(the checked way from q towards a node, (m, 6) with q first, the node's index): a straight segment
+        to the nearest node in sight, or from a pocket where none is, the branch of ``_escape``'s tree."""
+        i = self._connect(checker, q)
+        return (q[None], i) if i is not None else self._escape(checker, q)
 
     def _connect(self, checker, q) -> int | None:
         """The nearest node a free segment reaches from q."""
@@ -154,6 +173,31 @@ class Roadmap:
         for i in np.atleast_1d(idx):
             if _free_segment(checker, q, self.nodes[i]):
                 return int(i)
+        return None
+
+    def _escape(self, checker, q) -> tuple[np.ndarray, int] | None:
+        """Out of a pocket no node sees: a small RRT rooted at q (seeded: the same q grows the same tree), each
+        step at most ESCAPE_STEP_RAD per joint and checked densely, until a new tree node sees one of its
+        ESCAPE_LOOKS nearest roadmap nodes; then the tree's branch from q to it. None after ESCAPE_ITERATIONS."""
+        rng = np.random.default_rng(SEED)
+        lo, hi = self.nodes.min(axis=0), self.nodes.max(axis=0)
+        tree, parent = [np.asarray(q, float)], [-1]
+        for _ in range(ESCAPE_ITERATIONS):
+            target = rng.uniform(lo, hi)
+            near = int(np.argmin(np.max(np.abs(np.asarray(tree) - target), axis=1)))
+            step = target - tree[near]
+            new = tree[near] + step * min(1.0, ESCAPE_STEP_RAD / np.max(np.abs(step)))
+            if not (checker.is_free(new) and _free_segment(checker, tree[near], new)):
+                continue
+            tree.append(new)
+            parent.append(near)
+            _, idx = self.tree.query(new, k=ESCAPE_LOOKS)
+            for i in np.atleast_1d(idx):
+                if _free_segment(checker, new, self.nodes[i]):
+                    branch = [len(tree) - 1]
+                    while parent[branch[-1]] >= 0:
+                        branch.append(parent[branch[-1]])
+                    return np.array([tree[k] for k in branch[::-1]]), int(i)
         return None
 
     def _block(self, edges) -> None:
@@ -169,19 +213,19 @@ class Roadmap:
             route.append(int(pred[route[-1]]))
         return route[::-1]
 
-    def _walk(self, checker, points: np.ndarray, route: list[int], aside: list[int]) -> np.ndarray | None:
+    def _walk(self, checker, points: np.ndarray, steps: list[int], aside: list[int]) -> np.ndarray | None:
         """Greedy shortcuts that check only what the path keeps: from each kept point, the farthest of the next
-        SHORTCUT_WINDOW points a free straight segment reaches; the step to the very next point follows a roadmap
-        edge, checked then (its verdict remembered), or the start's or goal's connection (checked by
-        ``_connect``). An edge that collides is set aside and None returned: the caller searches again."""
+        SHORTCUT_WINDOW points a free straight segment reaches; the step to the very next point (``steps[i]``,
+        from point i) follows a roadmap edge, checked then (its verdict remembered), or is -1, a step of the way
+        to or from a node, checked by ``_reach``. An edge that collides is set aside and None returned: the
+        caller searches again."""
         last, out, i = len(points) - 1, [points[0]], 0
         while i < last:
             for j in range(min(last, i + SHORTCUT_WINDOW), i, -1):
                 if j == i + 1:
-                    if 0 < i < last - 1 and not self._edge_free(checker, route[i - 1], route[i]):
-                        k = self._edge(route[i - 1], route[i])
-                        aside.append(k)
-                        self._block([k])
+                    if steps[i] >= 0 and not self._edge_free(checker, steps[i]):
+                        aside.append(steps[i])
+                        self._block([steps[i]])
                         return None
                 elif not _free_segment(checker, points[i], points[j]):
                     continue
@@ -193,13 +237,13 @@ class Roadmap:
     def _edge(self, a: int, b: int) -> int:
         return self._index[(min(a, b), max(a, b))]
 
-    def _edge_free(self, checker, a: int, b: int) -> bool:
-        """The edge's dense verdict: remembered, or checked now and remembered."""
-        k = self._edge(a, b)
+    def _edge_free(self, checker, k: int) -> bool:
+        """Edge k's dense verdict: remembered, or checked now and remembered."""
         if self.status[k] == UNKNOWN:
             self.checked += 1
             self.dirty = True
-            self.status[k] = FREE if _free_segment(checker, self.nodes[a], self.nodes[b]) else COLLIDING
+            a, b = self.nodes[self.edges[k]]
+            self.status[k] = FREE if _free_segment(checker, a, b) else COLLIDING
         return self.status[k] == FREE
 
 
