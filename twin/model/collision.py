@@ -79,14 +79,13 @@ class CollisionChecker:
             return c.dist < self.self_margin_m
         return True  # robot-scene: reported only within the margin, so it counts
 
-    def _counted(self) -> np.ndarray:
-        """Which of the current contacts count (``_counts`` over all of them at once), shape (ncon,)."""
-        con = self.data.contact
+    def _counted(self, con) -> np.ndarray:
+        """Which of the contacts ``con`` (``data.contact``) count: ``_counts`` over all of them at once, (ncon,)."""
         return ~self._is_robot[con.geom].all(axis=1) | (con.dist < self.self_margin_m)
 
     def is_free(self, q) -> bool:
         self._collide(q)
-        return self.data.ncon == 0 or not self._counted().any()
+        return self.data.ncon == 0 or not self._counted(self.data.contact).any()
 
     def free_or_fixed(self, q, moved: np.ndarray) -> tuple[bool, bool]:
         """(free at q, fixed): when not free, ``fixed`` says whether a counted contact is between two geoms
@@ -96,11 +95,10 @@ class CollisionChecker:
         if self.data.ncon == 0:
             return True, False
         con = self.data.contact
-        pairs = con.geom
-        counted = ~self._is_robot[pairs].all(axis=1) | (con.dist < self.self_margin_m)
+        counted = self._counted(con)
         if not counted.any():
             return True, False
-        return False, bool((counted & ~moved[pairs].any(axis=1)).any())
+        return False, bool((counted & ~moved[con.geom].any(axis=1)).any())
 
     def moved_by(self, joint_index: int) -> np.ndarray:
         """The geoms whose pose depends on arm joint ``joint_index`` (0-5): those of its body and every body
