@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridge.robot import ConnectionLost
-from twin.bench.hall_model import SATURATION_T, HallModel
+from twin.bench.hall_model import LSB_T, SATURATION_T, HallModel
 from twin.core.errors import MagtwinError
 
 
@@ -119,14 +119,31 @@ class LineParser:
         return None
 
 
+STEADY_SIGMAS = 5.0  # a sample this many of the chip's sigmas (plus one LSB) from the others is not the same field
+
+
+def steady(samples: np.ndarray, sigma_T: float, lsb_T: float = LSB_T) -> bool:
+    """Whether ``samples`` (n, 3; T) are all one field seen through the chip's noise: every sample within
+    STEADY_SIGMAS sigma plus one LSB of their median on every axis. Samples that disagree (some taken at another
+    pose: a device's buffer that survived the flush, a magnet still moving) are not averaged into a reading."""
+    return bool(np.all(np.abs(samples - np.median(samples, axis=0)) <= STEADY_SIGMAS * sigma_T + lsb_T))
+
+
 class SerialHall(HallSensor):
     """A 2GO kit (or any of the firmwares above) on a serial port, read with pyserial. Reconnects when the
-    device disappears and comes back; raises ConnectionLost after ``reconnect_s`` without it."""
+    device disappears and comes back; raises ConnectionLost after ``reconnect_s`` without it.
 
-    def __init__(self, device: str, baud: int = 115200, timeout_s: float = 2.0, reconnect_s: float = 3.0):
+    A reading is the mean of the last ``n`` samples once they agree (``steady``, with the chip's per-sample
+    ``sigma_T``): samples read before them, from another pose, are dropped; HallError when no ``n`` agree within
+    ``timeout_s``."""
+
+    def __init__(self, device: str, baud: int = 115200, timeout_s: float = 2.0, reconnect_s: float = 3.0,
+                 sigma_T: float = HallModel().sample_sigma_T):
         self.device, self.baud, self.timeout_s, self.reconnect_s = device, baud, timeout_s, reconnect_s
+        self.sigma_T = sigma_T
         self._port = None
         self.parser = LineParser()
+        self.dropped = 0  # samples read but left out of a reading because the later ones disagreed with them
 
     def _open(self):
         import serial
@@ -156,10 +173,9 @@ class SerialHall(HallSensor):
         self.parser = LineParser()  # a partial 'Value X/Y/Z' block from before the flush is dropped
         samples = []
         deadline = time.monotonic() + self.timeout_s
-        while len(samples) < n:
+        while len(samples) < n or not steady(np.array(samples[-n:]) * 1e-3, self.sigma_T):
             if time.monotonic() > deadline:
-                raise HallError(f"Hall sensor {self.device}: {len(samples)} of {n} samples in {self.timeout_s:g} s "
-                                f"({self.parser.garbage} unreadable lines)")
+                raise self._timeout(samples, n)
             try:
                 raw = self._port.readline()
             except (serial.SerialException, OSError, termios.error):
@@ -173,8 +189,18 @@ class SerialHall(HallSensor):
                 samples.append(sample)
             elif sample is not None:
                 self.parser.garbage += 1  # "1e999 ; 0 ; 0" parses but is no field
-        s = np.array(samples) * 1e-3
+        self.dropped += len(samples) - n
+        s = np.array(samples[-n:]) * 1e-3
         return HallReading(s.mean(0), s.std(0), n, bool(np.any(np.abs(s) >= SATURATION_T)), self.parser.garbage)
+
+    def _timeout(self, samples: list, n: int) -> HallError:
+        if len(samples) < n:
+            return HallError(f"Hall sensor {self.device}: {len(samples)} of {n} samples in {self.timeout_s:g} s "
+                             f"({self.parser.garbage} unreadable lines)")
+        spread = np.ptp(np.array(samples[-n:]), axis=0)
+        return HallError(f"Hall sensor {self.device}: no {n} samples in a row agree within {self.timeout_s:g} s "
+                         f"(the last {n} spread by {np.round(spread, 3).tolist()} mT, the chip's noise "
+                         f"{self.sigma_T * 1e3:.2f} mT): is the magnet, the arm or the sensor moving?")
 
     def close(self) -> None:
         if self._port is not None:

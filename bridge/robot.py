@@ -61,8 +61,22 @@ class RobotLink(ABC):
         raise RobotError(f"the {self.name} link does not execute trajectories")
 
     def settle(self, seconds: float) -> None:
-        """Wait for the arm to come to rest after a move (the bridge reads the Hall sensor after it)."""
-        time.sleep(seconds)
+        """Wait until the arm is at rest after a move, by its state, not a timer (the bridge reads the Hall sensor
+        after it): at least ``seconds``, and until the joints it reports have stayed within ``REST_RAD`` of each
+        other for ``REST_WINDOW_S``; RobotError when it is still moving after ``REST_TIMEOUT_S``
+        (``docs/bridge.md`` section 2)."""
+        start = time.monotonic()
+        readings: list[tuple[float, np.ndarray]] = []
+        while True:
+            now = time.monotonic()
+            readings.append((now, np.asarray(self.joints(), float)))
+            if now - start >= seconds and at_rest(readings, now):
+                return
+            if now - start > seconds + REST_TIMEOUT_S:
+                spread = np.ptp(np.array([q for t, q in readings if t >= now - REST_WINDOW_S]), axis=0)
+                raise RobotError(f"the arm is still moving {REST_TIMEOUT_S:g} s after its move ended (joints "
+                                 f"changing by up to {np.degrees(spread.max()):.3f} deg over {REST_WINDOW_S:g} s)")
+            time.sleep(REST_POLL_S)
 
     def __enter__(self):
         self.connect()
@@ -70,6 +84,23 @@ class RobotLink(ABC):
 
     def __exit__(self, *exc):
         self.close()
+
+
+REST_RAD = 3e-3  # two ticks of the wrist's Dynamixel encoders (4096 per turn, 1.5 mrad each): still, as read
+REST_WINDOW_S = 0.2  # ... over this long (an arm creeping 15 mrad/s or faster is seen moving)
+REST_POLL_S = 0.04
+REST_TIMEOUT_S = 10.0
+
+
+def at_rest(readings, now: float) -> bool:
+    """Whether ``readings`` ((time s, joints) in order, the last taken at ``now``) show the arm still: watched for
+    at least REST_WINDOW_S, and every reading of the last REST_WINDOW_S, with the one just before it, within
+    REST_RAD of the others on every joint."""
+    if now - readings[0][0] < REST_WINDOW_S:
+        return False
+    first = max(k for k, (t, _) in enumerate(readings) if t <= now - REST_WINDOW_S)
+    window = np.array([q for _, q in readings[first:]])
+    return bool(np.all(np.ptp(window, axis=0) <= REST_RAD))
 
 
 def checked_joints(values, source: str = "the robot") -> np.ndarray:

@@ -20,7 +20,7 @@ import numpy as np
 
 from bridge.hall import HallError
 from bridge.motion import correct_sag, gated_path, send, send_smooth
-from bridge.robot import ConnectionLost, RobotError
+from bridge.robot import REST_RAD, ConnectionLost, RobotError
 from bridge.runlog import LOG_NAME, RunLog, RunLogError, check_new_log, check_resumable, completed_waypoints
 from bridge.safety import SafetyGate
 from twin.core.errors import MagtwinError
@@ -44,9 +44,14 @@ class Tolerances:
     tracking_rad : float
         Largest joint tracking error (rad).
     field_mT, field_fraction : float
-        |B_measured - B_predicted| allowed: ``field_mT`` + ``field_fraction`` |B_predicted|.
+        |B_measured - B_predicted| allowed without a calibration: ``field_mT`` + ``field_fraction``
+        |B_predicted| (lenient: the uncalibrated twin may be a millitesla off).
+    field_sigmas : float
+        With a calibration: |B_measured - B_predicted| allowed, in sigmas of the scatter the calibration
+        predicts (``field_tolerance_T``).
     settle_s : float
-        Waited after each move before reading (s).
+        The least time waited after each move before reading (s); the arm must also be at rest by its reported
+        joints (``RobotLink.settle``).
     hall_samples : int
         Samples averaged per reading.
     refine : bool
@@ -57,6 +62,7 @@ class Tolerances:
     tracking_rad: float = 0.02
     field_mT: float = 1.0  # |B_meas - B_pred| allowed: 1 mT + field_fraction * |B_pred|
     field_fraction: float = 0.2
+    field_sigmas: float = 5.0
     settle_s: float = 0.2
     hall_samples: int = 8
     refine: bool = False  # finish each waypoint that has a target in closed loop from the Hall reading
@@ -194,29 +200,88 @@ def _run_waypoint(plan, w, robot, hall, gate, speed, tol: Tolerances, log, on_wa
     q_cmd = w.q
     if tol.sag_correction:
         q_cmd = correct_sag(gate.twin, robot, gate, w.q, w.B_pred_T, speed, settle_s=tol.settle_s, log=log)
-    q_meas = robot.joints()
     finish = None
     if tol.refine and hall is not None and w.B_target_T is not None:
         from bridge.refine import refine_with_hall
 
         finish = refine_with_hall(gate.twin, robot, hall, gate, q_cmd, w.B_target_T, speed, settle_s=tol.settle_s)
-        q_meas = robot.joints()
-    reading = hall.read(tol.hall_samples)
-    record = stop_record(w.index, w.label, q_cmd, q_meas, w.B_pred_T, reading, w.target)
+        q_cmd = finish.q_cmd
+    check = checked_stop(gate.twin, robot, hall, q_cmd, tol, f"waypoint {w.index}", log)
+    record = stop_record(w.index, w.label, q_cmd, check.q_meas, w.B_pred_T, check.reading, w.target)
+    record["B_expected_mT"] = (check.B_expected_T * 1e3).round(6).tolist()
     if finish is not None:  # the command was corrected: the prediction is the twin's at the reached joints
         record["refine"] = finish.to_json()
-        record["q_cmd"], record["B_pred_mT"] = finish.q_cmd.tolist(), (gate.twin.state(q_meas).B_sensor * 1e3).round(6).tolist()
-        record["tracking_error_rad"] = float(np.max(np.abs(q_meas - finish.q_cmd)))
+        record["B_pred_mT"] = record["B_expected_mT"]
     if hasattr(robot, "true_joints"):  # a simulated arm's ground truth, for the rehearsal's NV and scoring
         record["q_true"] = np.round(robot.true_joints(), 9).tolist()
     if on_waypoint:
         on_waypoint(record, len(plan.waypoints))
-    failure = failed_check(f"waypoint {w.index}", record["tracking_error_rad"], reading,
-                           np.array(record["B_pred_mT"]) * 1e-3, tol)
-    if failure:
-        log.append({"type": "waypoint_failed", "reason": failure, **record})
-        raise RunStopped(failure)
+    if check.failure:
+        log.append({"type": "waypoint_failed", "reason": check.failure, **record})
+        raise RunStopped(check.failure)
     log.append({"type": "waypoint", **record})
+
+
+@dataclass(frozen=True)
+class StopCheck:
+    """What the arm and the sensor said at a stop: the measured joints, the reading (None without a sensor), the
+    twin's field there (T) and why the stop is not to be trusted (None when it is)."""
+
+    q_meas: np.ndarray
+    reading: object
+    B_expected_T: np.ndarray
+    failure: str | None
+
+
+def checked_stop(twin, robot, hall, q_cmd, tol: Tolerances, where: str, log=None) -> StopCheck:
+    """The arm at rest (``RobotLink.settle``), then read and checked against the twin at the measured joints: a
+    reading taken while the joints moved is taken again, and a field off the prediction is read once more before
+    it counts, so that an alarm means the field is wrong (``docs/bridge.md`` section 4)."""
+    for attempt in range(2):
+        q_meas, reading = read_at_rest(robot, hall, tol)
+        B_expected = twin.state(q_meas).B_sensor
+        limit = None if reading is None else field_tolerance_T(twin, q_meas, reading, tol)
+        failure = failed_check(where, float(np.max(np.abs(q_meas - q_cmd))), reading, B_expected, tol, limit)
+        if failure is None or not failure.startswith("measured field"):
+            return StopCheck(q_meas, reading, B_expected, failure)
+        if attempt == 0 and log is not None:
+            log.append({"type": "reread", "where": where, "reason": failure,
+                        "B_meas_mT": (reading.B_T * 1e3).round(5).tolist()})
+    return StopCheck(q_meas, reading, B_expected, f"{failure} (confirmed by a second reading at rest)")
+
+
+READ_ATTEMPTS = 3
+
+
+def read_at_rest(robot, hall, tol: Tolerances):
+    """(joints, reading) with the arm at rest through the whole reading: a reading during which the reported
+    joints moved by more than ``REST_RAD`` is taken again (at most READ_ATTEMPTS times, then RobotError)."""
+    for _ in range(READ_ATTEMPTS):
+        robot.settle(tol.settle_s)
+        q_before = robot.joints()
+        reading = hall.read(tol.hall_samples) if hall is not None else None
+        q_after = robot.joints()
+        if np.max(np.abs(q_after - q_before)) <= REST_RAD:
+            return q_after, reading
+    raise RobotError(f"the arm moved by {np.degrees(np.max(np.abs(q_after - q_before))):.3f} deg during each of "
+                     f"{READ_ATTEMPTS} readings: it does not stay at rest")
+
+
+def field_tolerance_T(twin, q, reading, tol: Tolerances) -> float | None:
+    """|B_measured - B_predicted| allowed at joints ``q`` (T) when a calibration is in use: ``field_sigmas``
+    times the scatter predicted there, the calibration's residual (``Setup.calibration_rms_T``), the reading's
+    own noise and the arm's repeatability through the field Jacobian, in quadrature over the three components;
+    None without a calibration (then the lenient bound of ``Tolerances`` applies)."""
+    rms = twin.setup.calibration_rms_T
+    if rms is None:
+        return None
+    from bridge.refine import JOINT_REPEATABILITY_RAD, field_jacobian
+    from twin.bench.hall_model import LSB_T
+
+    read = np.maximum(np.asarray(reading.std_T, float), LSB_T / np.sqrt(12)) / np.sqrt(max(reading.n, 1))
+    J = field_jacobian(twin, q)
+    variance = 3 * rms**2 + float(np.sum(read**2)) + JOINT_REPEATABILITY_RAD**2 * float(np.sum(J**2))
+    return tol.field_sigmas * float(np.sqrt(variance))
 
 
 def _checked_segment(plan, w, q_now, gate, speed, tol: Tolerances, log, where: str):
@@ -246,9 +311,11 @@ def stop_record(index: int, label: str, q_cmd, q_meas, B_pred_T, reading, target
     return record
 
 
-def failed_check(where: str, err_rad: float, reading, B_pred_T, tol: Tolerances) -> str | None:
-    """Why a stop of the arm is not to be trusted (tracking, saturation, measured field off the prediction), or
-    None. ``reading`` None (no Hall sensor) checks the tracking only."""
+def failed_check(where: str, err_rad: float, reading, B_pred_T, tol: Tolerances,
+                 limit_T: float | None = None) -> str | None:
+    """Why a stop of the arm is not to be trusted (tracking, saturation, measured field off the prediction by more
+    than ``limit_T``, default the lenient bound of ``tol``), or None. ``reading`` None (no Hall sensor) checks the
+    tracking only."""
     if err_rad > tol.tracking_rad:
         return (f"tracking error {np.degrees(err_rad):.2f} deg at {where} (tolerance "
                 f"{np.degrees(tol.tracking_rad):.2f} deg)")
@@ -258,9 +325,14 @@ def failed_check(where: str, err_rad: float, reading, B_pred_T, tol: Tolerances)
         return f"Hall sensor saturated at {where}: the magnet is too close"
     B_meas_mT, B_pred_mT = reading.B_T * 1e3, np.asarray(B_pred_T) * 1e3
     miss = float(np.linalg.norm(B_meas_mT - B_pred_mT))
-    if not miss <= tol.field_mT + tol.field_fraction * np.linalg.norm(B_pred_mT):  # NaN fails too
-        return (f"measured field {np.round(B_meas_mT, 3).tolist()} mT is {miss:.2f} mT off the prediction at "
-                f"{where}: is the sample or the magnet where the twin thinks?")
+    calibrated = limit_T is not None
+    allowed = limit_T * 1e3 if calibrated else tol.field_mT + tol.field_fraction * float(np.linalg.norm(B_pred_mT))
+    if not miss <= allowed:  # NaN fails too
+        bound = (f"{tol.field_sigmas:g} sigma of the calibration's prediction" if calibrated
+                 else f"{tol.field_mT:g} mT + {tol.field_fraction:.0%} of |B|, uncalibrated")
+        return (f"measured field {np.round(B_meas_mT, 3).tolist()} mT is {miss:.2f} mT off the prediction "
+                f"{np.round(B_pred_mT, 3).tolist()} mT at {where} (allowed {allowed:.2f} mT: {bound}): is the "
+                f"sample or the magnet where the twin thinks?")
     return None
 
 

@@ -89,6 +89,37 @@ def touch_targets(scene) -> list[TouchTarget]:
     return out
 
 
+FEATURE_TOLERANCE_M = 2e-3  # a declared feature this far off its part's surface is not on the part
+
+
+def surface_distance(surface, point) -> float:
+    """The distance (m) from ``point`` (3,) to the nearest triangle of ``surface`` (a trimesh), exactly."""
+    from trimesh.triangles import closest_point
+
+    tris = np.asarray(surface.triangles)
+    nearest = closest_point(tris, np.broadcast_to(np.asarray(point, float), (len(tris), 3)))
+    return float(np.min(np.linalg.norm(nearest - point, axis=1)))
+
+
+def check_features_on_parts(scene, surfaces: dict) -> None:
+    """TouchError naming the first feature that is not on its part as the file places it (``surfaces``: part
+    name -> world trimesh): a plane's or a point's point on the surface within FEATURE_TOLERANCE_M, a cylinder's
+    side (its radius from its axis point) there too. A feature in the air would send the arm on guarded moves
+    that meet nothing, or meet something else."""
+    for part, f, point, normal in scene.world_features():
+        surface = surfaces[part.name]
+        if f.kind == "cylinder":
+            side = _cylinder_targets(f, point, normal, -point * [1, 1, 0])
+            probe = side[len(side) // 2].aim_m
+        else:
+            probe = point
+        off = surface_distance(surface, probe)
+        if off > FEATURE_TOLERANCE_M:
+            raise TouchError(f"feature {f.name!r} of part {part.name} is {off * 1e3:.1f} mm from the part's surface "
+                             f"(point_mm is in the part's own frame; a cylinder's is on its axis, radius_mm from "
+                             f"its side): fix the feature in the scene file")
+
+
 def reaimed(target: TouchTarget, correction: np.ndarray) -> TouchTarget:
     """``target`` aimed where ``correction`` (4, 4) puts it (its nominal point and normal, which the fit compares
     against, unchanged)."""

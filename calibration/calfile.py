@@ -314,9 +314,11 @@ def apply_calibration(setup: Setup, cal: CalFile) -> Setup:
     magnet = replace(tool.magnet, polarization_T=tool.magnet.polarization_T * cal.magnet.polarization_scale, grade=None)
     background = sensor.rotation @ (np.array(cal.hall.offset_mT) * 1e-3)
     gain = tuple(tuple(row) for row in cal.hall.gain)
+    rms = cal.calibration.residual_rms_after_mT
     return replace(setup, sensor=sensor, tool=replace(tool, magnet=magnet, seat=_seat(cal)), arm=_arm(cal),
                    background_T=tuple(background), calibration=cal.calibration.id,
-                   hall_gain=None if np.allclose(gain, np.eye(3)) else gain)
+                   hall_gain=None if np.allclose(gain, np.eye(3)) else gain,
+                   calibration_rms_T=None if rms is None else rms * 1e-3)
 
 
 def _check_same_bench(setup: Setup, sensor: SensorPose, cal: CalFile) -> None:

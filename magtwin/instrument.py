@@ -34,7 +34,7 @@ import numpy as np
 from bridge.connect import calibrated_hall, connect_hall, connect_robot
 from bridge.motion import MotionStopped, correct_sag, gated_path, send, send_smooth
 from bridge.refine import refine_with_hall
-from bridge.run import Tolerances, failed_check, stop_record
+from bridge.run import Tolerances, checked_stop, stop_record
 from bridge.runlog import LOG_NAME, RunLog, check_new_log
 from bridge.safety import SafetyGate
 from calibration.calfile import apply_calibration, load_calibration
@@ -385,8 +385,7 @@ class VectorMagnet:
                 finish = refine_with_hall(self.twin, self.robot, self.hall, self.gate, q_cmd, B_sensor, self.speed,
                                           stop=self._stop, settle_s=self.tolerances.settle_s, log=self.log)
                 q_cmd, self._q = finish.q_cmd, self.robot.joints()
-            reading = self.hall.read(HALL_SAMPLES) if self.hall is not None else None
-            self._check_stop(index, q_cmd, B_sensor, reading)
+            reading = self._check_stop(index, q_cmd, B_sensor)
         except BaseException as err:
             self._stopped(err)
             raise
@@ -429,15 +428,18 @@ class VectorMagnet:
         self._sag = q_cmd - self._q
         return q_cmd
 
-    def _check_stop(self, index, q_cmd, B_target, reading) -> None:
-        B_pred = self.twin.state(self._q).B_sensor
+    def _check_stop(self, index, q_cmd, B_target):
+        """The arm at rest, the sensor read and the field checked (``bridge.run.checked_stop``), logged; the
+        reading (None without a sensor), or FieldCheckFailed."""
+        check = checked_stop(self.twin, self.robot, self.hall, q_cmd, self.tolerances, f"field {index}", self.log)
+        self._q = check.q_meas
         target = {"B_target_mT": (B_target * 1e3).round(6).tolist()}
-        record = stop_record(index, f"field {index}", q_cmd, self._q, B_pred, reading, target)
-        failure = failed_check(f"field {index}", record["tracking_error_rad"], reading, B_pred, self.tolerances)
-        if failure:
-            self.log.append({"type": "waypoint_failed", "reason": failure, **record})
-            raise FieldCheckFailed(failure)
+        record = stop_record(index, f"field {index}", q_cmd, self._q, check.B_expected_T, check.reading, target)
+        if check.failure:
+            self.log.append({"type": "waypoint_failed", "reason": check.failure, **record})
+            raise FieldCheckFailed(check.failure)
         self.log.append({"type": "waypoint", **record})
+        return check.reading
 
     def _stopped(self, err: BaseException) -> None:
         """The arm held where it is and the log told why, whatever ended the request."""

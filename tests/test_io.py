@@ -137,22 +137,36 @@ def test_a_csv_row_with_more_or_fewer_fields_than_the_header_is_refused(tmp_path
 
 
 def test_a_killed_runs_hidden_leftovers_are_cleared_by_the_next_run(tmp_path):
-    """What a kill leaves beside DIR (its hidden .partial and .old folders) goes on the next run into DIR, but
-    only when the process that made them is gone: a running one may still be writing its own."""
+    """What a kill leaves in a folder (hidden .partial and .old folders of any output there) goes with the next
+    run that writes an output there, but only when the process that made them is gone (a running one may still be
+    writing its own) and only folders that carry magtwin's mark: a user's folder named alike stays."""
+    import signal
     import subprocess
     import sys
 
+    from twin.core.io import MARKER, PARTIAL_MARK
+
+    writer = ("import sys, time; from twin.core.io import OutputFolder\n"
+              "with OutputFolder(sys.argv[1], 'scan') as tmp:\n"
+              "    (tmp / 'a.txt').write_text('a'); print('writing', flush=True); time.sleep(60)\n")
+    killed = subprocess.Popen([sys.executable, "-c", writer, str(tmp_path / "scan")], stdout=subprocess.PIPE, text=True)
+    assert killed.stdout.readline().strip() == "writing"
+    killed.send_signal(signal.SIGKILL)
+    killed.wait()
+    assert len(list(tmp_path.glob(".scan.*.partial"))) == 1  # what SIGKILL leaves
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    gone = [tmp_path / f".out.{dead.pid}.k2j_x.partial", tmp_path / f".out.{dead.pid}.old"]
+    old = tmp_path / f".out.{dead.pid}.old"
     alive = tmp_path / f".out.{os.getpid()}.abc.partial"
-    users = tmp_path / ".out.notes"  # not ours by its name
-    for folder in (*gone, alive, users):
+    users = [tmp_path / ".out.notes", tmp_path / f".out.{dead.pid}.mine.partial"]  # named alike, not marked
+    for folder, mark in ((old, MARKER), (alive, PARTIAL_MARK), *((u, "x") for u in users)):
         folder.mkdir()
-        (folder / "x").write_text("x")
+        (folder / mark).write_text("x")
     with OutputFolder(tmp_path / "out", "test") as tmp:
         (tmp / "a.txt").write_text("a")
-    assert not any(p.exists() for p in gone) and alive.is_dir() and users.is_dir()
+    assert not list(tmp_path.glob(".scan.*")) and not old.exists()
+    assert alive.is_dir() and all(u.is_dir() for u in users)
+    assert not (tmp_path / "out" / PARTIAL_MARK).exists()
 
 
 def test_a_file_where_the_output_folder_should_be_is_one_line(tmp_path):

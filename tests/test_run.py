@@ -48,10 +48,24 @@ def test_a_nan_predicted_field_never_disables_the_field_check(twin, plan3, tmp_p
 
 def test_a_failed_check_is_not_done_and_resume_redoes_it(twin, plan3, tmp_path):
     robot = SimRobot()
-    r = execute_plan(plan3, twin, robot, OffsetHall(twin, robot, bad_reads={2}), tmp_path / "run")
-    assert r.stopped and "off the prediction at waypoint 2" in r.stopped and r.completed == 1
+    r = execute_plan(plan3, twin, robot, OffsetHall(twin, robot, bad_reads={2, 3}), tmp_path / "run")
+    assert r.stopped and "at waypoint 2" in r.stopped and "confirmed by a second reading" in r.stopped
+    assert r.completed == 1
     recs = read_records(tmp_path / "run" / LOG_NAME)
     assert [x["type"] for x in recs].count("waypoint_failed") == 1 and recs[-1]["type"] == "stop"
+    assert [x["type"] for x in recs].count("reread") == 1
+
+
+def test_one_reading_off_is_read_again_and_an_alarm_needs_two(twin, plan3, tmp_path):
+    """A single reading off the prediction (a sample from another pose, a bump) is read again at rest; only a
+    second miss stops the run, and the log keeps the first."""
+    robot = SimRobot()
+    r = execute_plan(plan3, twin, robot, OffsetHall(twin, robot, bad_reads={2}), tmp_path / "run")
+    assert r.stopped is None and r.completed == r.total
+    recs = read_records(tmp_path / "run" / LOG_NAME)
+    assert [x["index"] for x in recs if x["type"] == "waypoint"] == list(range(1, plan3.n_targets + 1))
+    (reread,) = [x for x in recs if x["type"] == "reread"]
+    assert reread["where"] == "waypoint 2" and "off the prediction" in reread["reason"]
     r = execute_plan(plan3, twin, robot, SimHall(twin, robot), tmp_path / "run", resume=True)
     assert r.stopped is None and r.completed == r.total
     done = [x["index"] for x in read_records(tmp_path / "run" / LOG_NAME) if x["type"] == "waypoint"]
@@ -60,7 +74,7 @@ def test_a_failed_check_is_not_done_and_resume_redoes_it(twin, plan3, tmp_path):
 
 def test_resume_only_with_the_plan_the_log_was_made_for(twin, plan3, plan20, tmp_path, command_log):
     robot = SimRobot()
-    execute_plan(plan3, twin, robot, OffsetHall(twin, robot, bad_reads={1}), tmp_path / "run")
+    execute_plan(plan3, twin, robot, OffsetHall(twin, robot, bad_reads={1, 2}), tmp_path / "run")
     log = command_log(robot)
     with pytest.raises(RunLogError, match="made for another plan"):
         execute_plan(plan20, twin, robot, SimHall(twin, robot), tmp_path / "run", resume=True)

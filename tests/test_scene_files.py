@@ -156,12 +156,32 @@ def test_scene_files_refuse_nonsense_in_one_line(tmp_path):
         base + "colour = [1, 0, 0, 1]\n": "unknown key(s) colour",
         base + '[[part.feature]]\nkind = "edge"\npoint_mm = [0, 0, 0]\n': "kind must be one of plane, point",
         base + '[[part.feature]]\npoint_mm = [0, 0, 0]\nnormal = [0, 0, 0]\n': "normal is zero",
-        base + '[[part]]\nfile = "x.stl"\nname = "x_0"\npose_mm_deg = [0, 0, 0, 0, 0, 0]\n': "a second part",
+        base + '[[part]]\nfile = "x.stl"\nname = "x_0"\npose_mm_deg = [0, 0, 0, 0, 0, 0]\n': "'x_0' is taken",
+        # item 11 of issue 35: keep-outs named like a part or like each other, coacd beyond its documented ranges
+        base + '[[keepout]]\nname = "x_0"\nmin_mm = [0, 0, 0]\nmax_mm = [1, 1, 1]\n': "'x_0' is taken",
+        base + '[[keepout]]\nname = "a"\nmin_mm = [0, 0, 0]\nmax_mm = [1, 1, 1]\n'
+               '[[keepout]]\nname = "a"\nmin_mm = [0, 0, 0]\nmax_mm = [1, 1, 1]\n': "'a' is taken",
+        base.replace('file = "x.stl"', 'file = "x.stl"\nname = "keepout_a"')
+        + '[[keepout]]\nname = "a"\nmin_mm = [0, 0, 0]\nmax_mm = [1, 1, 1]\n': "collide with part 'keepout_a'",
+        base + "[coacd]\npreprocess_resolution = 100000\n": "preprocess_resolution = 100000: allowed int 20..100",
+        base + "[coacd]\nthreshold = -1\n": "threshold = -1: allowed float 0.01..1",
+        base + "[coacd]\nthreshold = 1e-6\n": "threshold = 1e-06: allowed",
+        base + "[coacd]\nthreshold = 0\n": "threshold = 0: allowed",
+        base + "[coacd]\ndecimate = true\n": "unknown key.s. decimate",
+        # items 10 and 17: text that would reach a generated file, a forged or mistyped registration
+        '[scene]\ndescription = "a\\u0000b"\n' + base: "at most 200 printable characters",
+        '[scene]\ndescription = "' + "x" * 201 + '"\n' + base: "at most 200 printable characters",
+        '[scene]\nregistered = 5\n' + base: "registered must be a string",
+        '[scene]\nname = 5\n' + base: "name must be 1-64",
+        base + '[[part]]\nfile = "x.stl"\nname = 7\npose_mm_deg = [0, 0, 0, 0, 0, 0]\n': "name must be 1-48",
+        base + "".join(f'[[part]]\nfile = "x.stl"\nname = "p{k}"\npose_mm_deg = [0, 0, 0, 0, 0, 0]\n'
+                       for k in range(200)): "at most 200",
     }
     for k, (text, says) in enumerate(cases.items()):
         path = tmp_path / f"s{k}.toml"
         path.write_text(text)
-        with pytest.raises(SceneFileError, match=says.replace("(", r"\(").replace(")", r"\)").replace("+", r"\+")):
+        with pytest.raises(SceneFileError, match=says.replace("(", r"\(").replace(")", r"\)").replace("+", r"\+")
+                           .replace("..", r"\.\.")):
             read_scene_file(path)
 
 
@@ -457,9 +477,7 @@ def test_edits_and_builds_never_damage_what_is_there(home):
     assert path.read_text() == before and not list(home.glob(".*check*"))
     (home / "out").mkdir()
     (home / "out" / "scene.json").write_text("the user's own")
-    from twin.model.scenes import SceneError
-
-    with pytest.raises(SceneError, match="no scene magtwin built"):
+    with pytest.raises(ConfigError, match="holds files magtwin did not write"):
         build_scene(path, home / "out", views=False)
     assert (home / "out" / "scene.json").read_text() == "the user's own"
 

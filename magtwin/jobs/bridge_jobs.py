@@ -138,11 +138,17 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
         if recorder:
             recorder.close()
     summary = {"completed": result.completed, "total": result.total, "log": str(result.log), "stopped": result.stopped}
+    notes = [] if sensor is None or twin.setup.calibration_rms_T is not None else [LENIENT_CHECK]
     if result.stopped:
         print(f"magtwin run: stopped safely after {result.completed} of {result.total} waypoints: {result.stopped}; "
               f"log {result.log} (continue with --resume)", file=sys.stderr)
-        return JobResult(summary, f"{result.completed} of {result.total} waypoints done", exit_code=3)
-    return JobResult(summary, f"{result.completed} of {result.total} waypoints done; log {result.log}")
+        return JobResult(summary, f"{result.completed} of {result.total} waypoints done", exit_code=3, notes=notes)
+    return JobResult(summary, f"{result.completed} of {result.total} waypoints done; log {result.log}", notes=notes)
+
+
+LENIENT_CHECK = ("no calibration in use: each waypoint's Hall reading was only checked within 1 mT + 20 % of |B| "
+                 "of the uncalibrated twin; with --calibration CAL.toml the check holds the calibration's own "
+                 "uncertainty (a misplaced sensor or magnet then stops the run)")
 
 
 def _prepared(plan, twin, out: Path, resume: bool, speed: float, gate):

@@ -12,7 +12,15 @@ from magtwin.jobs import JobResult
 from twin.core.assets import magtwin_home
 from twin.core.errors import ConfigError
 from twin.model.scene_build import build_scene
-from twin.model.scene_file import Part, moved_scene, read_scene_file, write_scene_file
+from twin.model.scene_file import (
+    Part,
+    check_registration,
+    checked_scene_file,
+    geometry_digest,
+    moved_scene,
+    read_scene_file,
+    write_scene_file,
+)
 
 
 def scene_build(scene_file, *, out, views: bool = True) -> JobResult:
@@ -54,7 +62,7 @@ def scene_add(scene_file, *, file, pose_mm_deg, name=None, units=None, color=Non
     part = Part(name, resolved, (0,) * 6, units,
                 tuple(color) if color else None, (), str(file))
     part = replace(part, **_placed(scene, pose_mm_deg, hole))
-    written = write_scene_file(scene.with_part(part))
+    written = write_scene_file(_buildable(scene.with_part(part)))
     read_scene_file(written).part(name)
     return JobResult({"scene_file": str(written), "part": name, "n_parts": len(scene.parts) + 1},
                      f"part {name!r} added", written_to=written)
@@ -64,17 +72,24 @@ def scene_move(scene_file, *, part, pose_mm_deg, hole=None) -> JobResult:
     """Give one part of a scene file a new pose (mm, deg): in the world, or relative to a breadboard hole."""
     scene = read_scene_file(scene_file)
     old = scene.part(part)
-    written = write_scene_file(scene.with_part(replace(old, **_placed(scene, pose_mm_deg, hole))))
+    written = write_scene_file(_buildable(scene.with_part(replace(old, **_placed(scene, pose_mm_deg, hole)))))
     return JobResult({"scene_file": str(written), "part": part, "pose_mm_deg": list(pose_mm_deg),
                       "was_mm_deg": list(old.pose_mm_deg)}, f"part {part!r} moved", written_to=written)
+
+
+def _buildable(scene):
+    """``scene`` once it has been built (its parts from the cache, a new part decomposed) and loaded with the
+    robot: an edit that puts a part onto the sample or into the robot's base, or adds a file that is no part, is
+    refused in one line and the scene file stays as it was."""
+    checked = replace(checked_scene_file(scene), path=scene.path)
+    build_scene(checked, _build_dir(scene, "check"), views=False)
+    return scene
 
 
 def scene_accept(scene_file) -> JobResult:
     """Accept a scene file's registration: its placement uncertainty to 0 (the plain margin again)."""
     scene = read_scene_file(scene_file)
-    if not scene.registered:
-        raise ConfigError(f"{scene.path.name} has not been registered (no [scene] registered): run magtwin scene "
-                          f"register --write first")
+    check_registration(scene)
     was = scene.placement_uncertainty_mm
     written = write_scene_file(replace(scene, placement_uncertainty_mm=0.0))
     return JobResult({"scene_file": str(written), "placement_uncertainty_mm": 0.0, "was_mm": was,
@@ -129,7 +144,7 @@ def scene_register(scene_file, *, robot="sim", client="pyniryo", truth_shift_mm=
     ``contact``: how touches meet the apparatus (default: the simulated apparatus on ``sim`` or with ``truth_*``,
     else the user's hand in learning mode, ``bridge.touch.HandGuided``)."""
     from bridge.connect import connect_robot
-    from bridge.touch import Toucher, reaimed, touch_targets
+    from bridge.touch import Toucher, check_features_on_parts, reaimed, touch_targets
     from twin.bench.setup import Setup
     from twin.model.twin import Twin
 
@@ -144,6 +159,7 @@ def scene_register(scene_file, *, robot="sim", client="pyniryo", truth_shift_mm=
         raise ConfigError(f"{scene.path.name} declares {len(targets)} touch(es): a registration needs at least 3 "
                           f"(add [[part.feature]] tables)")
     nominal = build_scene(scene, _build_dir(scene, "nominal"), views=False)
+    check_features_on_parts(scene, {p.part.name: p.surface for p in nominal.parts})
     twin = Twin(Setup(scene=str(nominal.path)))
     contact, truth = (contact, None) if contact else _apparatus(scene, nominal, truth_shift_mm, truth_rpy_deg, robot,
                                                                   seed)
@@ -183,7 +199,9 @@ def _register_result(scene, reg, touches, notes, truth, write) -> JobResult:
     if write:
         note = (f"{time.strftime('%Y-%m-%dT%H:%M:%S')}: {len(touches)} touches, residual rms "
                 f"{summary['residual_rms_mm']:.2f} mm, 3 sigma {three_sigma_mm:.2f} mm")
-        written = write_scene_file(replace(moved_scene(scene, reg.matrix, round(three_sigma_mm, 3)), registered=note))
+        moved = moved_scene(scene, reg.matrix, round(three_sigma_mm, 3))
+        note += f"; geometry {geometry_digest(read_scene_file(write_scene_file(moved)))}"
+        written = write_scene_file(replace(moved, registered=note))
         summary["written"] = str(written)
     t, r = summary["translation_mm"], summary["rotation_deg"]
     line = (f"scene {scene.name!r} registered from {len(touches)} touches: shift "

@@ -171,6 +171,9 @@ class Setup:
         3x3 Hall gain and cross-axis matrix of the calibration (sensor frame), applied to readings by the bridge.
     arm : ArmCorrection
         The arm's joint zeros and link offsets (a calibration's, or a simulated bench's).
+    calibration_rms_T : float or None
+        The calibration's residual RMS after its fit (T, per component): how far a reading scatters about the
+        calibrated prediction, which the bridge's field check scales by (None: no calibration).
 
     Examples
     --------
@@ -187,6 +190,7 @@ class Setup:
     base: BasePose = field(default_factory=BasePose)
     hall_gain: tuple | None = None  # 3x3 Hall gain/cross-axis matrix of the calibration (sensor frame), if fitted
     arm: ArmCorrection = field(default_factory=ArmCorrection)  # joint zeros (a calibration's), link errors
+    calibration_rms_T: float | None = None  # the calibration's residual RMS (T, per component), for the field check
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.margin_m) and 0 <= self.margin_m <= 0.05):

@@ -13,8 +13,8 @@ not write.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
-import glob
 import hashlib
 import io
 import json
@@ -67,6 +67,22 @@ def atomic_write_bytes(path: Path | str, data: bytes) -> Path:
 
 def atomic_write_text(path: Path | str, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+@contextlib.contextmanager
+def scratch_file(folder: Path | str, prefix: str, suffix: str):
+    """A fresh file name in ``folder`` (the file made empty and exclusively, so it can be no one else's), removed
+    when the block ends: a trial file beside its final place that never overwrites or deletes a user's file of
+    a similar name. ConfigError in one line when the folder cannot take it."""
+    try:
+        fd, name = tempfile.mkstemp(dir=folder, prefix=prefix, suffix=suffix)
+    except OSError as err:
+        raise ConfigError(f"cannot write in {folder}: {err.strerror or err}") from None
+    os.close(fd)
+    try:
+        yield Path(name)
+    finally:
+        Path(name).unlink(missing_ok=True)
 
 
 def finite_json(value):
@@ -139,15 +155,24 @@ def _files_in(folder: Path) -> list[str]:
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
 
 
-def _remove_leftovers(path: Path) -> None:
-    """The hidden ``.DIR.<pid>.*.partial`` and ``.DIR.<pid>.old`` folders that a killed magtwin left beside DIR:
-    removed when the process that made them is gone (a running one may still be writing its own)."""
-    for leftover in path.parent.glob(f".{glob.escape(path.name)}.*"):
-        parts = leftover.name[len(path.name) + 2:].split(".")
-        if not (leftover.is_dir() and parts[0].isdigit() and parts[-1] in ("partial", "old")):
+PARTIAL_MARK = ".magtwin-partial"  # inside every temporary output folder from its first moment: what makes it ours
+
+
+def _remove_leftovers(parent: Path) -> None:
+    """The hidden ``.DIR.<pid>.*.partial`` and ``.DIR.<pid>.old`` folders that a killed magtwin (SIGKILL, a power
+    cut) left in ``parent``, for any DIR: removed when the process that made them is gone (a running one may still
+    be writing its own) and, for a ``.partial``, only when it holds magtwin's ``PARTIAL_MARK`` (a ``.old`` is
+    a finished output folder, holding its manifest)."""
+    for leftover in parent.glob(".*.*.*"):
+        parts = leftover.name.split(".")
+        if not (leftover.is_dir() and not leftover.is_symlink() and parts[-1] in ("partial", "old")):
+            continue
+        pid = parts[-3] if parts[-1] == "partial" else parts[-2]  # .DIR.<pid>.<random>.partial, .DIR.<pid>.old
+        mark = PARTIAL_MARK if parts[-1] == "partial" else MARKER
+        if not pid.isdigit() or not (leftover / mark).is_file():
             continue
         try:
-            os.kill(int(parts[0]), 0)
+            os.kill(int(pid), 0)
         except ProcessLookupError:
             shutil.rmtree(leftover, ignore_errors=True)
         except (PermissionError, OverflowError, OSError):
@@ -170,12 +195,25 @@ def _strangers(folder: Path) -> list[str]:
     return out
 
 
+def _probe_writable(folder: Path, out: Path) -> None:
+    """ConfigError in one line, before any work, when nothing can be made in ``folder`` (no permission, a
+    read-only or virtual file system such as /proc): a hidden probe folder made and removed at once."""
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=folder, prefix=".magtwin-probe."))
+    except OSError as err:
+        raise ConfigError(f"--out {out}: nothing can be written in {folder} ({err.strerror or err}); give a "
+                          f"folder you can write") from None
+
+
 class OutputFolder:
     """``with OutputFolder(dir, "scan") as tmp: write files into tmp`` -- DIR gets them all, or nothing changes."""
 
-    def __init__(self, path: Path | str, command: str):
+    def __init__(self, path: Path | str, command: str, adopt=None):
+        """``adopt(folder) -> bool``, optional: a folder without a manifest that this command's earlier versions
+        wrote (its files all known by name), which may be replaced like one of magtwin's own."""
         self.path = Path(path)
         self.command = command
+        self.adopt = adopt
         self._check_target()
         self.tmp: Path | None = None
 
@@ -184,9 +222,14 @@ class OutputFolder:
         blocked = next((a for a in p.parents if a.exists() and not a.is_dir()), None)
         if blocked is not None:
             raise ConfigError(f"--out {p}: {blocked} is a file, so the folder cannot be made there")
+        if p.is_symlink():
+            raise ConfigError(f"--out {p} is a symbolic link: give the folder itself")
         if p.exists() and not p.is_dir():
             raise ConfigError(f"--out {p} is a file, not a folder: give a folder for the {self.command} outputs")
+        _probe_writable(next(a for a in p.parents if a.exists()), p)
         if not p.is_dir():
+            return
+        if self.adopt is not None and not (p / MARKER).exists() and self.adopt(p):
             return
         strangers = _strangers(p)
         if strangers:
@@ -195,10 +238,14 @@ class OutputFolder:
                               f"another folder, or move them")
 
     def __enter__(self) -> Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        _remove_leftovers(self.path)
-        self.tmp = Path(tempfile.mkdtemp(dir=self.path.parent, prefix=f".{self.path.name}.{os.getpid()}.",
-                                         suffix=".partial"))
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.tmp = Path(tempfile.mkdtemp(dir=self.path.parent, prefix=f".{self.path.name}.{os.getpid()}.",
+                                             suffix=".partial"))
+            (self.tmp / PARTIAL_MARK).write_text(f"{self.command} {os.getpid()}\n")
+        except OSError as err:
+            raise ConfigError(f"--out {self.path}: the folder cannot be made ({err.strerror or err})") from None
+        _remove_leftovers(self.path.parent)
         os.chmod(self.tmp, _DIR_MODE)
         return self.tmp
 
@@ -213,6 +260,7 @@ class OutputFolder:
             raise
 
     def _commit(self) -> None:
+        (self.tmp / PARTIAL_MARK).unlink()
         files = _files_in(self.tmp)
         digests = {f: _sha256(self.tmp / f) for f in files}
         atomic_write_text(self.tmp / MARKER, json.dumps({"command": self.command, "files": files, "sha256": digests},

@@ -272,6 +272,9 @@ def build_model(setup: Setup | None = None, field_sensors: bool | None = None) -
     tool_body = model.body(TOOL_BODY).id
     robot_geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] in robot_bodies | {tool_body}])
     _check_margins(model, robot_geoms, setup.margin_m)
+    from twin.model.scene_checks import check_collision_model
+
+    check_collision_model(model, robot_geoms, setup.scene)
     return Assembly(
         model=model,
         setup=setup,

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from twin.core.errors import MagtwinError
-from twin.core.io import check_replaceable, write_json
-from twin.model.scene_file import MESH_UNITS, Part, SceneFile, read_scene_file
+from twin.core.io import OutputFolder, scratch_file, write_json
+from twin.model.scene_file import MAX_EXTENT_MM, MESH_UNITS, Part, SceneFile, read_scene_file
 from twin.model.scenes import (
     COACD_DEFAULTS,
     GENERATED_MARK,
@@ -110,7 +110,18 @@ def build_part(part: Part, coacd_params: dict) -> PartGeometry:
     placed = [h @ T[:3, :3].T + T[:3, 3] for h in hulls]
     surface = local.copy()
     surface.apply_transform(T)
+    _check_within_reach(part, surface)
     return PartGeometry(part, surface, placed, hit, notes)
+
+
+def _check_within_reach(part: Part, surface) -> None:
+    """SceneError when the placed part reaches beyond MAX_EXTENT_MM of the robot base: nothing there matters to a
+    Ned2 (it reaches 440 mm), and such a part is almost always in the wrong unit."""
+    far = float(np.max(np.linalg.norm(surface.vertices, axis=1))) * 1e3
+    if far > MAX_EXTENT_MM:
+        unit = "its STEP unit" if part.is_cad else f"units = {part.units or 'mm'!r}"
+        raise SceneError(f"part {part.name} ({part.file.name}, {unit}) reaches {far / 1e3:.1f} m from the robot "
+                         f"base; scene files hold parts within {MAX_EXTENT_MM / 1e3:g} m (is the unit right?)")
 
 
 def _keepout_boxes(scene: SceneFile) -> dict[str, list[np.ndarray]]:
@@ -144,37 +155,47 @@ def build_geometry(scene: SceneFile) -> list[PartGeometry]:
 
 
 def build_scene(scene_file: Path | str | SceneFile, out_dir: Path | str, *, views: bool = True) -> SceneBuild:
-    """Build ``scene_file`` into ``out_dir/scene.xml`` (checked to load with the robot before it replaces an
-    earlier build) with ``scene.json``, and, when ``views``, ``scene.rrd`` and ``views/*.png``."""
+    """Build ``scene_file`` into ``out_dir/scene.xml`` with ``scene.json`` and, when ``views``, ``scene.rrd`` and
+    ``views/*.png``. The folder is written as a whole (``twin.core.io.OutputFolder``): into a new or empty folder
+    or one a scene build made, never through a link or over a file of the user's, and only once the written
+    scene has loaded with the robot and holds exactly the file's parts (``check_holds``)."""
     t0 = time.perf_counter()
     scene = scene_file if isinstance(scene_file, SceneFile) else read_scene_file(scene_file)
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise SceneError(f"--out {out_dir} is a file: give a folder")
-    target = check_replaceable(out_dir / "scene.xml", _is_built_scene, "scene")
-    _check_out_dir(out_dir, target)
+    folder = OutputFolder(out_dir, "scene build", adopt=_earlier_build)
     parts = build_geometry(scene)
     spec = scene_spec(scene, parts)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _write_loading(target, spec)
-    build = SceneBuild(scene, target, parts, time.perf_counter() - t0)
-    report = build.report()
-    if views:
-        report["views"] = write_views(target, out_dir)
-    write_json(out_dir / "scene.json", report)
+    with folder as tmp:
+        _write_loading(tmp / "scene.xml", spec)
+        build = SceneBuild(scene, out_dir / "scene.xml", parts, time.perf_counter() - t0)
+        report = build.report()
+        if views:
+            report["views"] = _moved_paths(write_views(tmp / "scene.xml", tmp), tmp, out_dir)
+        write_json(tmp / "scene.json", report)
     return build
 
 
-BUILD_FILES = ("scene.json", "scene.rrd", "views")
+BUILD_FILES = ("scene.xml", "scene.json", "scene.rrd")
 
 
-def _check_out_dir(out_dir: Path, target: Path) -> None:
-    """A build writes scene.json, scene.rrd and views/ beside scene.xml: into a folder that holds none of them,
-    or one where a scene magtwin built stands (so they are its own), never over someone else's files."""
-    present = [name for name in BUILD_FILES if (out_dir / name).exists()]
-    if present and not target.exists():
-        raise SceneError(f"--out {out_dir} holds {', '.join(present)} but no scene magtwin built: not writing over "
-                         f"them (choose another folder)")
+def _earlier_build(folder: Path) -> bool:
+    """A build folder an earlier magtwin wrote (before builds kept a manifest): a magtwin scene.xml and nothing
+    but the files a build writes, all regular files (no link, no other file of the user's)."""
+    entries = list(folder.rglob("*"))
+    known = {folder / n for n in BUILD_FILES} | {folder / "views"} | {folder / "views" / f"{v}.png" for v in VIEWS}
+    return ((folder / "scene.xml").is_file() and _is_built_scene(folder / "scene.xml")
+            and all(e in known and not e.is_symlink() for e in entries))
+
+
+def _moved_paths(value, old: Path, new: Path):
+    """``value`` (the views' report) with the paths in the temporary folder as they will be in ``new``."""
+    if isinstance(value, str):
+        return value.replace(str(old), str(new), 1)
+    if isinstance(value, list):
+        return [_moved_paths(v, old, new) for v in value]
+    if isinstance(value, dict):
+        return {k: _moved_paths(v, old, new) for k, v in value.items()}
+    return value
 
 
 def _is_built_scene(path: Path) -> bool:
@@ -184,16 +205,40 @@ def _is_built_scene(path: Path) -> bool:
 def _write_loading(target: Path, spec: SceneSpec) -> None:
     """Write the scene beside ``target``, load it with the robot, and only then put it in place."""
     from twin.bench.setup import Setup
-    from twin.model.assembly import build_model
+    from twin.model.twin import Twin
 
-    trial = write_scene(target.with_name(f".{target.stem}.check.xml"), spec)
-    try:
-        build_model(Setup(scene=str(trial)))
-    except MagtwinError as err:
-        raise SceneError(f"the built scene does not load: {err}") from None
-    finally:
-        trial.unlink(missing_ok=True)
+    with scratch_file(target.parent, f".{target.stem}.check.", ".xml") as trial:
+        write_scene(trial, spec)
+        try:  # the twin's own checks too: the sample free and in reach, the robot's base clear of every part
+            check_holds(Twin(Setup(scene=str(trial))).assembly, spec)
+        except MagtwinError as err:
+            raise SceneError(f"the built scene cannot be used: {err}") from None
     write_scene(target, spec)
+
+
+def expected_geoms(spec: SceneSpec) -> set[str]:
+    """The geoms a scene written from ``spec`` holds besides the arm and the tool: the table and every convex
+    part, ``<component>_<k>``."""
+    return {"table"} | {f"{comp}_{k}" for comp, parts in spec.components.items() for k in range(len(parts))}
+
+
+def check_holds(assembly, spec: SceneSpec) -> None:
+    """SceneError unless the compiled scene holds exactly the geoms its file gives, each an obstacle to the arm
+    (nothing missing, nothing added, nothing made visual-only): what is planned on is what the file says."""
+    import mujoco
+
+    from twin.model.scene_checks import visual_only_geoms
+
+    model = assembly.model
+    held = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in assembly.scene_geoms}
+    want = expected_geoms(spec)
+    if held != want:
+        extra, missing = sorted(held - want, key=str), sorted(want - held)
+        raise SceneError(f"the written scene does not hold what its file gives (missing {missing[:3]}, extra "
+                         f"{extra[:3]})")
+    blind = visual_only_geoms(model, assembly.robot_geoms)
+    if blind:
+        raise SceneError(f"the written scene's geom {blind[0]} is no obstacle to the arm")
 
 
 def write_views(scene_xml: Path, out_dir: Path) -> dict:

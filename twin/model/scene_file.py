@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.core.errors import MagtwinError
-from twin.core.io import atomic_write_text
+from twin.core.io import atomic_write_text, scratch_file
 from twin.core.rotations import rpy_to_matrix
 from twin.core.textfiles import read_toml, toml_value
 
@@ -44,6 +44,16 @@ CAD_SUFFIXES = (".step", ".stp")
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".glb", ".gltf", ".3mf")
 FEATURE_KINDS = ("plane", "point", "cylinder")
 MAX_EXTENT_MM = 2000.0  # the Ned2 reaches 440 mm: nothing placed farther than 2 m can matter
+MAX_PARTS, MAX_KEEPOUTS, MAX_FEATURES = 200, 50, 24  # per scene file, per scene file, per part
+MAX_TEXT = 200  # characters of a description
+NAME = re.compile(r"[A-Za-z0-9_-]{1,48}")
+# coacd's parameters a scene file may set, with the ranges coacd documents (outside them it aborts, or runs for
+# minutes on one part): name -> (type, low, high) or the allowed values
+COACD_PARAMETERS = {"threshold": (float, 0.01, 1.0), "max_convex_hull": (int, -1, 512),
+                    "preprocess_mode": ("auto", "on", "off"), "preprocess_resolution": (int, 20, 100),
+                    "resolution": (int, 1000, 10000), "mcts_nodes": (int, 10, 40),
+                    "mcts_iterations": (int, 60, 2000), "mcts_max_depth": (int, 2, 7), "merge": (bool,),
+                    "max_ch_vertex": (int, 8, 512), "seed": (int, 0, 2**31 - 1)}
 DEFAULT_PLACEMENT_UNCERTAINTY_MM = 10.0
 WRITTEN_MARK = "# scene file (written by magtwin; comments are not kept)"
 
@@ -170,6 +180,46 @@ def _only(table: dict, allowed: set[str], where: str) -> None:
         raise SceneFileError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
 
 
+def _text(value, where: str, limit: int = MAX_TEXT) -> str:
+    """A free-text value of a scene file (a description): a string of at most ``limit`` printable characters."""
+    if not isinstance(value, str):
+        raise SceneFileError(f"{where} must be a string, got {json.dumps(value, default=str)[:40]}")
+    if len(value) > limit or not value.isprintable():
+        raise SceneFileError(f"{where} must be at most {limit} printable characters (no line breaks or control "
+                             f"characters), got {len(value)} characters")
+    return value
+
+
+def _name(value, where: str, taken: set[str]) -> str:
+    name = str(value) if isinstance(value, str) else None
+    if name is None or not NAME.fullmatch(name):
+        raise SceneFileError(f"{where}: name must be 1-48 letters, digits, '-' or '_', got {value!r:.60}")
+    if name in taken:
+        raise SceneFileError(f"{where}: the name {name!r} is taken (part and keep-out names must all differ)")
+    return name
+
+
+def _coacd(raw, where: str) -> dict:
+    """The ``[coacd]`` table: known parameters within the ranges coacd documents (``COACD_PARAMETERS``)."""
+    if not isinstance(raw, dict):
+        raise SceneFileError(f"{where}: [coacd] must be a table")
+    _only(raw, set(COACD_PARAMETERS), f"{where} [coacd]")
+    for key, value in raw.items():
+        rule = COACD_PARAMETERS[key]
+        if rule[0] is bool:
+            ok = isinstance(value, bool)
+        elif isinstance(rule[0], str):
+            ok = value in rule
+        else:
+            kinds = (int, float) if rule[0] is float else (int,)
+            ok = isinstance(value, kinds) and not isinstance(value, bool) and rule[1] <= value <= rule[2]
+        if not ok:
+            allowed = ("true or false" if rule[0] is bool else " | ".join(map(repr, rule)) if isinstance(rule[0], str)
+                       else f"{rule[0].__name__} {rule[1]:g}..{rule[2]:g}")
+            raise SceneFileError(f"{where} [coacd] {key} = {value!r:.40}: allowed {allowed}")
+    return dict(raw)
+
+
 def _feature(raw, where: str) -> Feature:
     if not isinstance(raw, dict):
         raise SceneFileError(f"{where} must be a table")
@@ -225,11 +275,7 @@ def _part(raw, k: int, folder: Path, names: set[str], board: Breadboard | None =
     if file.suffix.lower() not in CAD_SUFFIXES + MESH_SUFFIXES:
         raise SceneFileError(f"{where}: {file.name} has an unsupported format; use "
                              f"{', '.join(CAD_SUFFIXES + MESH_SUFFIXES)}")
-    name = str(raw.get("name", f"{file.stem}_{k}"))
-    if not re.fullmatch(r"[A-Za-z0-9_-]{1,48}", name):
-        raise SceneFileError(f"{where}: name must be 1-48 letters, digits, '-' or '_', got {name!r}")
-    if name in names:
-        raise SceneFileError(f"{where}: a second part named {name!r}: names must differ")
+    name = _name(raw.get("name", re.sub(r"[^A-Za-z0-9_-]", "_", f"{file.stem}_{k}")[:48]), where, names)
     units = raw.get("units")
     if units is not None and units not in MESH_UNITS:
         raise SceneFileError(f"{where}.units must be one of {', '.join(MESH_UNITS)}, got {units!r}")
@@ -244,23 +290,28 @@ def _part(raw, k: int, folder: Path, names: set[str], board: Breadboard | None =
         if not all(0 <= c <= 1 for c in color):
             raise SceneFileError(f"{where}.color must be r, g, b, a in 0..1, got {list(color)}")
     features = raw.get("feature", [])
-    if not isinstance(features, list):
-        raise SceneFileError(f"{where}.feature must be an array of tables ([[part.feature]])")
+    if not isinstance(features, list) or len(features) > MAX_FEATURES:
+        raise SceneFileError(f"{where}.feature must be an array of at most {MAX_FEATURES} tables ([[part.feature]])")
     feats = tuple(_feature(f, f"{where} ({name}) feature {j + 1}") for j, f in enumerate(features))
     pose, hole, origin = _on_hole(raw, pose, board, where)
     return Part(name, file, pose, units, color, feats, raw["file"], hole, origin)
 
 
-def _keepout(raw, k: int) -> Keepout:
+def _keepout(raw, k: int, taken: set[str]) -> Keepout:
+    """A keep-out box. Its geoms are named ``keepout_<name>_<k>`` beside the parts' ``<name>_<k>``, so its name
+    must differ from every part's and keep-out's, and from a part named ``keepout_<name>`` too."""
     where = f"keepout {k + 1}"
     if not isinstance(raw, dict):
         raise SceneFileError(f"{where} must be a table ([[keepout]])")
     _only(raw, {"name", "min_mm", "max_mm"}, where)
+    name = _name(raw.get("name", f"keepout_{k}"), where, taken)
+    if f"keepout_{name}" in taken:
+        raise SceneFileError(f"{where}: the name {name!r} would collide with part 'keepout_{name}'")
     lo = _numbers(raw.get("min_mm"), 3, f"{where}.min_mm", MAX_EXTENT_MM)
     hi = _numbers(raw.get("max_mm"), 3, f"{where}.max_mm", MAX_EXTENT_MM)
     if not all(h - lo_ >= 0.1 for lo_, h in zip(lo, hi)):
         raise SceneFileError(f"{where}: max_mm must exceed min_mm on every axis, got {list(lo)} .. {list(hi)}")
-    return Keepout(str(raw.get("name", f"keepout_{k}")), lo, hi)
+    return Keepout(name, lo, hi)
 
 
 def read_scene_file(path: Path | str) -> SceneFile:
@@ -286,21 +337,26 @@ def read_scene_file(path: Path | str) -> SceneFile:
     parts_raw = raw.get("part", [])
     if not isinstance(parts_raw, list) or not parts_raw:
         raise SceneFileError(f"{path.name} lists no parts: add [[part]] tables (file, pose_mm_deg)")
+    if len(parts_raw) > MAX_PARTS:
+        raise SceneFileError(f"{path.name} lists {len(parts_raw)} parts; a scene file holds at most {MAX_PARTS} "
+                             f"(merge small parts into one file)")
     parts: list[Part] = []
     for k, p in enumerate(parts_raw):
         parts.append(_part(p, k, path.parent, {q.name for q in parts}, board))
-    keepouts = raw.get("keepout", [])
-    if not isinstance(keepouts, list):
-        raise SceneFileError(f"{path.name}: keepout must be an array of tables ([[keepout]])")
-    coacd = raw.get("coacd", {})
-    if not isinstance(coacd, dict):
-        raise SceneFileError(f"{path.name}: [coacd] must be a table")
-    name = str(head.get("name", path.stem))
-    if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name):
-        raise SceneFileError(f"{path.name}: [scene] name must be 1-64 letters, digits, '-' or '_', got {name!r}")
-    return SceneFile(path, name, str(head.get("description", f"scene {name}")), sample_mm, tuple(parts),
-                     tuple(_keepout(k, i) for i, k in enumerate(keepouts)), float(unc), dict(coacd), board,
-                     str(head.get("registered", "")))
+    keepouts_raw = raw.get("keepout", [])
+    if not isinstance(keepouts_raw, list) or len(keepouts_raw) > MAX_KEEPOUTS:
+        raise SceneFileError(f"{path.name}: keepout must be an array of at most {MAX_KEEPOUTS} tables ([[keepout]])")
+    keepouts: list[Keepout] = []
+    for k, box in enumerate(keepouts_raw):
+        keepouts.append(_keepout(box, k, {q.name for q in parts} | {b.name for b in keepouts}
+                                 | {f"keepout_{b.name}" for b in keepouts}))
+    name = head.get("name", path.stem)
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name):
+        raise SceneFileError(f"{path.name}: [scene] name must be 1-64 letters, digits, '-' or '_', got {name!r:.60}")
+    description = _text(head.get("description", f"scene {name}"), f"{path.name} [scene] description")
+    registered = _text(head.get("registered", ""), f"{path.name} [scene] registered", 400)
+    return SceneFile(path, name, description, sample_mm, tuple(parts), tuple(keepouts), float(unc),
+                     _coacd(raw.get("coacd", {}), path.name), board, registered)
 
 
 def _breadboard(raw, where: str) -> Breadboard | None:
@@ -375,13 +431,53 @@ def write_scene_file(scene: SceneFile, path: Path | str | None = None) -> Path:
         orig = path.with_name(path.name + ".orig")
         if not text.startswith(WRITTEN_MARK) and not orig.exists():
             atomic_write_text(orig, text)
-    text = scene_file_text(scene)
-    trial = path.with_name(f".{path.name}.check.toml")  # beside it: relative part paths resolve the same
-    try:
-        read_scene_file(atomic_write_text(trial, text))  # what would be written must read back, or nothing changes
-    finally:
-        trial.unlink(missing_ok=True)
-    return atomic_write_text(path, text)
+    checked_scene_file(scene, path)
+    return atomic_write_text(path, scene_file_text(scene))
+
+
+def checked_scene_file(scene: SceneFile, path: Path | str | None = None) -> SceneFile:
+    """``scene`` as it reads back once written at ``path`` (default its own file): what an edit would write must
+    pass every check of ``read_scene_file``, or SceneFileError and nothing changes."""
+    path = Path(path or scene.path)
+    with scratch_file(path.parent, f".{path.stem}.check.", ".toml") as trial:  # beside it: parts resolve the same
+        return read_scene_file(atomic_write_text(trial, scene_file_text(scene)))
+
+
+def geometry_digest(scene: SceneFile) -> str:
+    """16 hex digits of the SHA-256 of what a registration measured: every part's file content and pose, the
+    sample and the keep-outs (mm rounded to 1 um). ``scene register --write`` puts it in the ``registered`` note,
+    and ``scene accept`` accepts only a note whose digest is the file's: a note typed by hand, or a file edited
+    since its registration, is refused."""
+    import hashlib
+
+    def files(p: Part) -> str:
+        try:
+            return hashlib.sha256(p.file.read_bytes()).hexdigest()
+        except OSError:
+            return "missing"
+
+    data = {"parts": [[p.name, files(p), [round(v, 3) for v in p.pose_mm_deg]] for p in scene.parts],
+            "sample": [round(v, 3) for v in scene.sample_mm],
+            "keepouts": [[k.name, [round(v, 3) for v in (*k.min_mm, *k.max_mm)]] for k in scene.keepouts]}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+REGISTERED_NOTE = re.compile(r".*; geometry ([0-9a-f]{16})$")
+
+
+def check_registration(scene: SceneFile) -> None:
+    """SceneFileError unless ``scene.registered`` is a note ``scene register --write`` wrote for this very
+    geometry (``geometry_digest``)."""
+    found = REGISTERED_NOTE.fullmatch(scene.registered)
+    if not scene.registered:
+        raise SceneFileError(f"{scene.path.name} has not been registered (no [scene] registered): run magtwin scene "
+                             f"register --write first")
+    if found is None:
+        raise SceneFileError(f"{scene.path.name}: [scene] registered = {scene.registered!r:.60} was not written by "
+                             f"magtwin scene register --write (no geometry digest): register again")
+    if found.group(1) != geometry_digest(scene):
+        raise SceneFileError(f"{scene.path.name} changed since it was registered (a part, the sample or a keep-out "
+                             f"moved, or a part file changed): register again before accepting")
 
 
 def _pose_of(T: np.ndarray) -> tuple[float, ...]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ import numpy as np
 
 from twin.core.assets import asset, builtin_scenes, magtwin_home, user_scenes_dir
 from twin.core.errors import MagtwinError
-from twin.core.io import atomic_write_text
+from twin.core.io import atomic_write_text, scratch_file
 from twin.core.rotations import rpy_to_matrix
 from twin.core.textfiles import check_regular_file
 
@@ -73,7 +74,7 @@ def write_scene(path: Path | str, scene: SceneSpec) -> Path:
     except ValueError:
         include = str(robot)
     root = ET.Element("mujoco", model=scene.name)
-    root.append(ET.Comment(f" {scene.description} {GENERATED_MARK} "))
+    root.append(ET.Comment(f" {comment_text(scene.description)} {GENERATED_MARK} "))
     ET.SubElement(root, "include", file=include)
     assets = ET.SubElement(root, "asset")
     world = ET.SubElement(root, "worldbody")
@@ -100,6 +101,15 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.6g}" for v in values)
 
 
+def comment_text(text: str, limit: int = 200) -> str:
+    """``text`` made safe inside an XML comment: ElementTree writes comments verbatim, so a ``--`` (and with it
+    ``-->``) would end the comment and let the rest of the text become MJCF (a scene file's description could
+    switch collision checking off). Control characters become spaces, dash runs one dash, at most ``limit``
+    characters."""
+    text = "".join(c if c.isprintable() else " " for c in str(text))[:limit]
+    return re.sub(r"-{2,}", "-", text).strip("-").strip()
+
+
 # --- import of the user's own CAD ---------------------------------------------------------------------------
 
 UNITS = {"mm": 1e-3, "m": 1.0}
@@ -115,6 +125,49 @@ class ImportResult:
     warnings: tuple[str, ...]
 
 
+MAX_MESH_FACES = 100_000  # coacd takes about a minute there (22 s for 38k faces); vendor parts are far smaller
+MAX_MESH_BODIES = 64  # separate pieces in one part file; a triangle soup is thousands (and stalls coacd)
+MAX_MESH_COORDINATE = 1e6  # in the file's own unit: 1 km in mm; beyond it qhull itself fails
+
+
+def _mesh_resolver(folder: Path):
+    """trimesh's file resolver for the files a mesh names (an OBJ's ``mtllib``, a glTF's buffers), limited to
+    regular files in the mesh's folder: a fifo or device named there would block the read for ever. A material
+    that is missing or not a regular file is left out (materials are optional: only the shape matters)."""
+    from trimesh.resolvers import FilePathResolver
+
+    class RegularFiles(FilePathResolver):
+        def get(self, name: str):
+            path = (folder / str(name).strip()).resolve()
+            try:
+                check_regular_file(path, "file", SceneError)
+            except SceneError:
+                raise FileNotFoundError(name) from None
+            return super().get(name)
+
+    return RegularFiles(str(folder))
+
+
+def _check_shape(raw, name: str) -> None:
+    """SceneError naming the first reason ``raw`` (unprocessed) is no solid part: no triangles, a non-finite or
+    absurd coordinate, too many triangles, or a soup of separate pieces."""
+    import trimesh
+
+    if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
+        raise SceneError(f"mesh file {name} holds no triangles")
+    bad = np.flatnonzero(~np.all(np.isfinite(raw.vertices), axis=1))
+    if len(bad):
+        raise SceneError(f"mesh file {name}: vertex {bad[0] + 1} (of {len(raw.vertices)}) has a non-finite "
+                         f"coordinate {raw.vertices[bad[0]].tolist()}; fix the file")
+    far = np.flatnonzero(np.max(np.abs(raw.vertices), axis=1) > MAX_MESH_COORDINATE)
+    if len(far):
+        raise SceneError(f"mesh file {name}: vertex {far[0] + 1} is at {raw.vertices[far[0]].tolist()}, beyond "
+                         f"{MAX_MESH_COORDINATE:g} in the file's unit: not a lab part; fix the file")
+    if len(raw.faces) > MAX_MESH_FACES:
+        raise SceneError(f"mesh file {name} has {len(raw.faces)} triangles, more than {MAX_MESH_FACES}: simplify it "
+                         f"(a coarser STEP export or mesh decimation); collision parts need no fine detail")
+
+
 def load_mesh(mesh_path: Path | str):
     """A mesh or CAD file as one processed trimesh (its own units; STEP in metres), or one SceneError line."""
     import trimesh
@@ -128,18 +181,18 @@ def load_mesh(mesh_path: Path | str):
         raise SceneError(f"mesh file {mesh_path.name}: unsupported format {mesh_path.suffix!r}; use "
                          f"{', '.join(MESH_FORMATS)}")
     try:  # unprocessed first: trimesh's processing drops non-finite vertices (and their faces) without a word
-        raw = trimesh.load(mesh_path, force="mesh", process=False)  # STEP through cascadio, in metres
+        raw = trimesh.load(mesh_path, force="mesh", process=False,  # STEP through cascadio, in metres
+                           resolver=_mesh_resolver(mesh_path.resolve().parent))
     except Exception as err:  # noqa: BLE001 - trimesh raises many types for corrupt files
         raise SceneError(f"mesh file {mesh_path.name} cannot be read: {err}") from None
-    if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
-        raise SceneError(f"mesh file {mesh_path.name} holds no triangles")
-    bad = np.flatnonzero(~np.all(np.isfinite(raw.vertices), axis=1))
-    if len(bad):
-        raise SceneError(f"mesh file {mesh_path.name}: vertex {bad[0] + 1} (of {len(raw.vertices)}) has a "
-                         f"non-finite coordinate {raw.vertices[bad[0]].tolist()}; fix the file")
+    _check_shape(raw, mesh_path.name)
     mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=True)
     if len(mesh.faces) == 0:
         raise SceneError(f"mesh file {mesh_path.name} holds no triangles of nonzero area")
+    if mesh.body_count > MAX_MESH_BODIES:
+        raise SceneError(f"mesh file {mesh_path.name} is {mesh.body_count} separate pieces, more than "
+                         f"{MAX_MESH_BODIES}: not one solid part (a triangle soup?); export it as solids, or as "
+                         f"several parts")
     return mesh
 
 
@@ -226,9 +279,9 @@ def cached_decomposition(mesh_path: Path, key_extra: list, vertices, faces, coac
         pass
     parts = decompose(vertices, faces, **params)
     cache.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cache.with_name(f".{cache.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, **{f"p{i}": p for i, p in enumerate(parts)})
-    tmp.replace(cache)
+    with scratch_file(cache.parent, f".{cache.stem}.", ".tmp.npz") as tmp:
+        np.savez(tmp, **{f"p{i}": p for i, p in enumerate(parts)})
+        tmp.replace(cache)
     return parts, False
 
 
@@ -254,13 +307,12 @@ def _write_checked(out_dir: Path, name: str, spec: SceneSpec) -> Path:
     from twin.model.assembly import build_model
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    trial = write_scene(out_dir / f".{name}.check.xml", spec)
-    try:
-        build_model(Setup(scene=str(trial)))
-    except MagtwinError as err:
-        trial.unlink(missing_ok=True)
-        raise SceneError(f"the imported scene does not load: {err}") from None
+    with scratch_file(out_dir, f".{name}.check.", ".xml") as trial:
+        write_scene(trial, spec)
+        try:
+            build_model(Setup(scene=str(trial)))
+        except MagtwinError as err:
+            raise SceneError(f"the imported scene does not load: {err}") from None
     final = out_dir / f"{name}.xml"
     write_scene(final, spec)
-    trial.unlink(missing_ok=True)
     return final

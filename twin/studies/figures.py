@@ -8,6 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from twin.core.io import scratch_file
 from twin.studies.scan import ScanResult
 
 
@@ -20,12 +21,9 @@ def save_figure(fig, path: Path | str) -> Path:
     """Write the PNG through a temporary file in the same folder, so a failure leaves no partial image."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
+    with scratch_file(path.parent, f".{path.stem}.", ".png.tmp") as tmp:
         fig.savefig(tmp, dpi=90, format="png")
         tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
