@@ -17,27 +17,48 @@ class MotionStopped(MagtwinError):
     """A motion ended before its target: a stop request, the arm's collision flag, or no plannable path."""
 
 
+class PathRefused(MotionStopped):
+    """No path from the arm's pose to the target passed the safety gate, whatever planner and seed was tried;
+    nothing was sent (the arm is where it was, and another target may still be reachable)."""
+
+
 def gated_path(twin, gate, q_now, q_target, speed: float, *, planner: str = DEFAULT_PLANNER,
                timeout_s: float | None = None, where: str = "") -> np.ndarray:
-    """The via-points (M, 6) of a collision-free path from ``q_now`` to ``q_target``, each passed by ``gate``
-    (``UnsafeMotion`` otherwise); an empty array when the arm is already there. An arm at rest inside the
-    margin but touching nothing first takes the gated escape (``escape_via``), then the planned path."""
+    """The via-points (M, 6) of a collision-free path from ``q_now`` to ``q_target``, each passed by ``gate``;
+    an empty array when the arm is already there. An arm at rest inside the margin but touching nothing first
+    takes the gated escape (``escape_via``), then the planned path. A path the gate refuses (it grazes the
+    margin between the planner's samples) is planned again with the next of ``PLAN_ATTEMPTS`` (other seeds,
+    then the randomised planners, which find other paths); ``PathRefused`` when none passes, ``MotionStopped``
+    when no planner finds a path at all."""
     q_now, q_target = np.asarray(q_now, float), np.asarray(q_target, float)
     if np.max(np.abs(q_now - q_target)) < 1e-6:
         return np.zeros((0, 6))
     escape = escape_via(twin, gate, q_now, speed, where) if not gate.checker.is_free(q_now) else np.zeros((0, 6))
     q_from = escape[-1] if len(escape) else q_now
-    for seed in PLAN_SEEDS:  # a path that grazes the margin between the planner's samples: planned again
-        result = plan_path(gate.checker, twin.planning_range, q_from, q_target, planner, timeout_s, seed=seed)
-        if not result.ok:
+    reasons = []
+    for name, seed in _attempts(planner):
+        result = plan_path(gate.checker, twin.planning_range, q_from, q_target, name, timeout_s, seed=seed)
+        if not result.ok and not reasons:  # no path at all (not one the gate refused): as the planner says
             raise MotionStopped(f"cannot plan a path {where}: {result.reason}")
+        if not result.ok:
+            reasons.append(f"{name}: {result.reason}")
+            continue
         via = densify(result.path, PLAN_STEP_RAD)[1:]
         if gate.allows(q_from, via, speed):
-            break
-    return np.vstack([escape, gate.check(q_from, via, speed, where=where)])
+            return np.vstack([escape, gate.check(q_from, via, speed, where=where)])
+        reasons.append(f"{name} (seed {seed}): its path grazes the margin between the planner's samples")
+    raise PathRefused(f"no path {where} passes the safety gate ({len(reasons)} attempts; {reasons[-1]}); nothing "
+                      f"was sent")
 
 
-PLAN_SEEDS = (0, 1, 2)  # the planner's seeds gated_path tries, in order, until the gate passes a path
+PLAN_SEEDS = (0, 1, 2)  # the seeds gated_path tries per planner, in order, until the gate passes a path
+
+
+def _attempts(planner: str) -> list[tuple[str, int]]:
+    """(planner, seed) in the order ``gated_path`` tries them: the one asked for with each seed, then RRTConnect
+    and LBKPIECE1 with each (randomised, so each seed is another path)."""
+    names = [planner] + [p for p in ("RRTConnect", "LBKPIECE1") if p != planner]
+    return [(name, seed) for name in names for seed in PLAN_SEEDS]
 ESCAPE_COMMAND_RAD = 0.05  # the escape's path sent as commands this far apart (the gate checks what is sent)
 
 
@@ -71,7 +92,8 @@ def send_smooth(robot, gate, path, speed: float, *, where: str = "") -> str:
     """A validated polyline ``path`` (M, 6; from where the arm is) as one time-optimal motion
     (``twin.planning.smoothing.smooth_segment``), the curve checked whole by the gate before it is sent; the
     kind of motion made ("straight", "spline" or "stops"). A path that starts inside the margin (an escape, which
-    the gate passed on its own terms) goes via point by via point."""
+    the gate passed on its own terms) goes via point by via point, and so does one whose timed curve the gate
+    refuses (sampled elsewhere than the polyline it passed, it may graze the margin between those samples)."""
     from twin.bench.ned2 import ACCELERATION_LIMITS, VELOCITY_LIMITS
     from twin.planning.smoothing import smooth_segment
 
@@ -80,6 +102,9 @@ def send_smooth(robot, gate, path, speed: float, *, where: str = "") -> str:
         send(robot, path[1:], speed, where=where)
         return "stops"
     trajectory, kind = smooth_segment(gate.checker, path, VELOCITY_LIMITS * speed, ACCELERATION_LIMITS * speed)
+    if not gate.allows_trajectory(trajectory, speed):  # it grazes the margin between the polyline's own samples
+        send(robot, gate.check(path[0], path[1:], speed, where=where), speed, where=where)
+        return "stops"
     gate.check_trajectory(trajectory, speed, where)
     robot.execute_trajectory(trajectory, speed)
     if robot.collision_detected():

@@ -76,6 +76,10 @@ class SafetyGate:
         one (a refusal here is not counted; the chosen motion still goes through ``check``)."""
         return self._passes(self.check, q_from, via, speed)
 
+    def allows_trajectory(self, trajectory, speed: float = 0.3) -> bool:
+        """Whether ``check_trajectory`` would pass ``trajectory`` (not counted as a refusal)."""
+        return self._passes(self.check_trajectory, trajectory, speed)
+
     def allows_escape(self, path, speed: float = 0.3) -> bool:
         """Whether ``check_escape`` would pass ``path`` (not counted as a refusal)."""
         return self._passes(self.check_escape, path, speed)

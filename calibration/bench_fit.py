@@ -25,8 +25,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from calibration.error_sources import ARM_LEVER_M, REPEATABILITY_TO_SIGMA
 from calibration.errors import DataError
@@ -35,6 +33,9 @@ from twin.bench.hall_model import HallModel
 from twin.bench.ned2 import ROBOT_BODIES
 from twin.core.lazy import lazy_module
 from twin.field.sources import cylinder_fields, moved_sources
+
+optimize = lazy_module("scipy.optimize")
+transform = lazy_module("scipy.spatial.transform")  # scipy.spatial costs 0.3 s: imported on first use
 
 mujoco = lazy_module("mujoco")
 
@@ -151,11 +152,11 @@ GEOMETRY = tuple(p.name for p in PARAMETERS if p.name not in LINEAR)  # what the
 
 
 def moment_rotation(x: dict) -> np.ndarray:
-    return Rotation.from_rotvec([x["moment_tilt_x_rad"], x["moment_tilt_y_rad"], x["moment_tilt_z_rad"]]).as_matrix()
+    return transform.Rotation.from_rotvec([x["moment_tilt_x_rad"], x["moment_tilt_y_rad"], x["moment_tilt_z_rad"]]).as_matrix()
 
 
 def seat_rotation(x: dict) -> np.ndarray:
-    return Rotation.from_rotvec([x["seat_tilt_x_rad"], x["seat_tilt_y_rad"], x["seat_tilt_z_rad"]]).as_matrix()
+    return transform.Rotation.from_rotvec([x["seat_tilt_x_rad"], x["seat_tilt_y_rad"], x["seat_tilt_z_rad"]]).as_matrix()
 
 
 def hall_matrix(x: dict) -> np.ndarray:
@@ -228,7 +229,7 @@ class BenchModel:
         return x["polarization_scale"] * self._unit_field_world(x) @ self._chip_axes(x)
 
     def _chip_axes(self, x: dict) -> np.ndarray:
-        return Rotation.from_rotvec([x["rot_x_rad"], x["rot_y_rad"], x["rot_z_rad"]]).as_matrix() @ self.R_nom
+        return transform.Rotation.from_rotvec([x["rot_x_rad"], x["rot_y_rad"], x["rot_z_rad"]]).as_matrix() @ self.R_nom
 
     def _unit_field_world(self, x: dict) -> np.ndarray:
         """The world field at unit polarization scale, remembered for the last geometries: the scale, the
@@ -440,7 +441,7 @@ class BenchCalibration:
     def rotation(self) -> np.ndarray:
         """The sensor rotation correction (world axes)."""
         v = self.values
-        return Rotation.from_rotvec([v["rot_x_rad"], v["rot_y_rad"], v["rot_z_rad"]]).as_matrix()
+        return transform.Rotation.from_rotvec([v["rot_x_rad"], v["rot_y_rad"], v["rot_z_rad"]]).as_matrix()
 
     def predict(self, Q) -> np.ndarray:
         """Predicted Hall readings (N, 3, T, sensor frame) at joints Q: gains and offset applied."""
@@ -556,7 +557,7 @@ def _lsq(model: BenchModel, b: np.ndarray, W: np.ndarray, x0: dict, names: list[
         return np.vstack([J, np.diag(pull), np.zeros((1, len(names)))] if prior else [J, np.zeros((1, len(names)))])
 
     z0 = (np.array([x0[n] for n in names]) - nominal) / scales
-    fit = least_squares(residuals, z0, jac=jacobian, method="lm", xtol=1e-10, ftol=1e-10,
+    fit = optimize.least_squares(residuals, z0, jac=jacobian, method="lm", xtol=1e-10, ftol=1e-10,
                         max_nfev=100 * (len(names) + 1))
     return unpack(fit.x)
 

@@ -57,7 +57,6 @@ from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, FiniteFloat, ValidationError, field_validator
-from scipy.spatial.transform import Rotation
 
 from calibration.errors import DataError
 from twin.bench.config import format_validation_error
@@ -66,7 +65,10 @@ from twin.bench.ned2 import ROBOT_BODIES
 from twin.bench.setup import ArmCorrection, SensorPose, Setup
 from twin.core.errors import MagtwinError
 from twin.core.io import atomic_write_text
+from twin.core.lazy import lazy_module
 from twin.core.textfiles import read_toml, toml_value
+
+transform = lazy_module("scipy.spatial.transform")  # scipy.spatial costs 0.3 s: imported on first use
 
 
 class _Strict(BaseModel):
@@ -230,7 +232,7 @@ def _body(twin, cal) -> dict:
     R = cal.rotation @ twin.sensor_rot
     deg = np.pi / 180
     body = {
-        "sensor": {"position_m": position, "rpy_deg": np.degrees(Rotation.from_matrix(R).as_euler("xyz")).tolist()},
+        "sensor": {"position_m": position, "rpy_deg": np.degrees(transform.Rotation.from_matrix(R).as_euler("xyz")).tolist()},
         "magnet": {"polarization_scale": v["polarization_scale"],
                    "moment_tilt_deg": _triple(v, "moment_tilt_{}_rad", deg),
                    "seat_tilt_deg": _triple(v, "seat_tilt_{}_rad", deg),
@@ -292,6 +294,17 @@ def load_calibration(path) -> CalFile:
     return cal
 
 
+def setup_from_options(options) -> Setup:
+    """The Setup that ``options`` (``twin.bench.setup_file.SetupOptions``) describe, its calibration applied."""
+    from twin.bench.setup_file import build_setup
+
+    setup, calibration = build_setup(options)
+    if not calibration:
+        return setup
+    recipe = dict(setup.recipe or {}, calibration=str(Path(calibration).expanduser().resolve()))
+    return replace(apply_calibration(setup, load_calibration(calibration)), recipe=recipe)
+
+
 def apply_calibration(setup: Setup, cal: CalFile) -> Setup:
     """The setup as a calibration says it is.
 
@@ -347,8 +360,8 @@ def _scene_sensor_position(setup: Setup) -> np.ndarray:
 def _seat(cal: CalFile) -> MagnetSeat:
     """The seat whose geometric tilt is the file's and whose moment is turned by its moment tilt (the
     magnetisation error is what is left after the tilt: T M = R(moment))."""
-    T = Rotation.from_rotvec(np.radians(cal.magnet.seat_tilt_deg))
-    moment = Rotation.from_rotvec(np.radians(cal.magnet.moment_tilt_deg))
+    T = transform.Rotation.from_rotvec(np.radians(cal.magnet.seat_tilt_deg))
+    moment = transform.Rotation.from_rotvec(np.radians(cal.magnet.moment_tilt_deg))
     return MagnetSeat(offset_m=tuple(np.array(cal.magnet.seat_offset_mm) * 1e-3), tilt_rotvec=tuple(T.as_rotvec()),
                       magnetisation_rotvec=tuple((T.inv() * moment).as_rotvec()))
 

@@ -16,7 +16,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from twin.core.lazy import lazy_module
+
+transform = lazy_module("scipy.spatial.transform")  # scipy.spatial costs 0.3 s: imported on first use
+
 
 PAPER_ALPHA_Y_OFFSET_DEG = 15.0  # the seed paper's fitted frame offset (Fig. 2A); its frame correction removes it
 REPEATABILITY_TO_SIGMA = 3.6  # ISO 9283 RP = mean + 3 sd of the distance from the barycentre: 3.6 sigma in 3-D
@@ -126,8 +130,8 @@ class BenchDraw:
     def draw(cls, values: dict[str, float], rng: np.random.Generator, n_bodies: int) -> "BenchDraw":
         v = values
         z = _standard_draws(rng, n_bodies)
-        mount = Rotation.from_rotvec(np.radians(z["mount"] * v["sensor_mount"] + [0, PAPER_ALPHA_Y_OFFSET_DEG, 0]))
-        chip = Rotation.from_rotvec(np.radians(z["chip"] * v["hall_orientation"]))
+        mount = transform.Rotation.from_rotvec(np.radians(z["mount"] * v["sensor_mount"] + [0, PAPER_ALPHA_Y_OFFSET_DEG, 0]))
+        chip = transform.Rotation.from_rotvec(np.radians(z["chip"] * v["hall_orientation"]))
         a = np.radians(z["cross"] * v["hall_cross_axis"])
         K = np.diag(1 + z["gain"] * v["hall_gain"] / 100) @ np.array([[1, 0, 0], [a[0], 1, 0], [a[1], a[2], 1]])
         return cls(
@@ -165,4 +169,4 @@ def _standard_draws(rng: np.random.Generator, n_bodies: int) -> dict[str, np.nda
 def _tilt(angle_rad: float, azimuth_rad: float) -> np.ndarray:
     """Rotation (magnet frame) tilting the x axis by ``angle_rad`` toward azimuth ``azimuth_rad`` about x."""
     axis = np.array([0.0, -np.sin(azimuth_rad), np.cos(azimuth_rad)])  # perpendicular to x
-    return Rotation.from_rotvec(axis * angle_rad).as_matrix()
+    return transform.Rotation.from_rotvec(axis * angle_rad).as_matrix()

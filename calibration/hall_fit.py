@@ -20,11 +20,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from calibration.errors import DataError
 from twin.bench.hall_model import HallModel
+from twin.core.lazy import lazy_module
+
+optimize = lazy_module("scipy.optimize")
+transform = lazy_module("scipy.spatial.transform")
 
 NAMES = ["dx_m", "dy_m", "dz_m", "rot_x_rad", "rot_y_rad", "rot_z_rad", "polarization_scale",
          "offset_x_T", "offset_y_T", "offset_z_T"]
@@ -70,7 +72,7 @@ class HallCalibration:
     @property
     def rotation(self) -> np.ndarray:
         """The sensor rotation correction (world axes)."""
-        return Rotation.from_rotvec([self.values["rot_x_rad"], self.values["rot_y_rad"], self.values["rot_z_rad"]]).as_matrix()
+        return transform.Rotation.from_rotvec([self.values["rot_x_rad"], self.values["rot_y_rad"], self.values["rot_z_rad"]]).as_matrix()
 
 
 def validate_data(Q, b_sensor_T, n_params: int, predicted_T=None) -> tuple[np.ndarray, np.ndarray]:
@@ -121,7 +123,7 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
 
     def predict(x):
         dp, rv, s, o = x[0:3], x[3:6], x[6], x[7:10]
-        R = Rotation.from_rotvec(rv).as_matrix() @ R_nom
+        R = transform.Rotation.from_rotvec(rv).as_matrix() @ R_nom
         Bw = s * bare_field.world(p_nom + dp, mpos, mrot)
         B = Bw @ R  # R^T B per row
         if with_gain:
@@ -142,7 +144,7 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
         return (predict(x) - b).ravel() / 1e-4  # in units of 0.1 mT
 
     before = float(np.sqrt(np.mean((nominal_pred - b) ** 2)))
-    fit = least_squares(residuals, x0[idx] / scales[idx], method="lm", xtol=1e-12, ftol=1e-12)
+    fit = optimize.least_squares(residuals, x0[idx] / scales[idx], method="lm", xtol=1e-12, ftol=1e-12)
     x = x0.copy()
     x[idx] = fit.x * scales[idx]
     return _calibration(fit, x, idx, scales, with_gain, before, len(Q))
@@ -190,9 +192,9 @@ def fit_frame_offsets(B_world_pred, b_sensor_T, sensor_rot, axes=(1, 2)) -> np.n
     def residuals(x):
         rv = np.zeros(3)
         rv[axes] = x
-        return (B_world_pred @ Rotation.from_rotvec(rv).as_matrix() @ sensor_rot - b).ravel() / 1e-4
+        return (B_world_pred @ transform.Rotation.from_rotvec(rv).as_matrix() @ sensor_rot - b).ravel() / 1e-4
 
-    fit = least_squares(residuals, np.zeros(len(axes)), method="lm", xtol=1e-14, ftol=1e-14)
+    fit = optimize.least_squares(residuals, np.zeros(len(axes)), method="lm", xtol=1e-14, ftol=1e-14)
     rv = np.zeros(3)
     rv[axes] = fit.x
     return rv
@@ -207,7 +209,7 @@ def predicted_sigmas(twin, Q, hall: HallModel = HallModel()) -> dict[str, float]
     p_nom, R_nom = twin.sensor_pos, twin.sensor_rot
 
     def predict(x):
-        R = Rotation.from_rotvec(x[3:6]).as_matrix() @ R_nom
+        R = transform.Rotation.from_rotvec(x[3:6]).as_matrix() @ R_nom
         return (x[6] * bare.world(p_nom + x[0:3], mpos, mrot) @ R + x[7:10]).ravel()
 
     x0 = np.concatenate([np.zeros(6), [1.0], np.zeros(3)])

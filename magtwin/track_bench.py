@@ -123,14 +123,30 @@ def _run_one(bench: TrackBench, name: str, nv, done: list, out: Path, kw: dict) 
     with VectorMagnet(bench.robot, setup=bench.setup(), client=bench.client, speed=SPEED, prefer="travel",
                       log_dir=next_attempt_dir(out / f"session_{name}"), motion=bench.motion) as vm:
         odmr = SimODMR(nv, vm.robot, bench.odmr_s, bench.noise_Hz, [bench.seed + 2, len(done)] if done else bench.seed + 2)
+        skipped = SkipLog(kw["log"], name)
         # where every strategy starts, before the clock: along its estimate, as strong as it goes
-        set_first_reachable(vm, [kw["axis0"]], field_magnitudes(bench.field_range_T))
+        set_first_reachable(vm, [kw["axis0"]], field_magnitudes(bench.field_range_T), skipped)
         odmr.start(done[-1].t_end_s if done else 0.0)
         if name == "track":
-            return track(vm, odmr, D_rad2_per_s=bench.D_rad2_per_s, seed=bench.seed, clock=odmr, resume=done, **kw)
+            return track(vm, odmr, D_rad2_per_s=bench.D_rad2_per_s, seed=bench.seed, clock=odmr, resume=done,
+                         skipped=skipped, **kw)
         if name == "hold":
-            return hold(vm, clock=odmr, **kw)
-        return refit(vm, odmr, clock=odmr, resume=done, **kw)
+            return hold(vm, clock=odmr, skipped=skipped, **kw)
+        return refit(vm, odmr, clock=odmr, resume=done, skipped=skipped, **kw)
+
+
+class SkipLog(list):
+    """The candidate fields a strategy passed over (no path to them passed the gate; ``set_first_reachable``),
+    each also a ``skipped`` record in the track log."""
+
+    def __init__(self, log, strategy: str):
+        super().__init__()
+        self.log, self.strategy = log, strategy
+
+    def append(self, reason: str) -> None:
+        super().append(reason)
+        if self.log is not None:
+            self.log.append({"type": "skipped", "strategy": self.strategy, "reason": reason})
 
 
 def small_turn_moves(steps, max_turn_deg: float = 5.0) -> list[float]:
@@ -162,6 +178,7 @@ def track_summary(bench: TrackBench, runs: dict) -> dict:
             "cone_coverage_2sigma": cone_coverage(track_run),
             "improvement_over_hold": float(runs["hold"][1].mean() / a.mean()),
             "n_steps": len(track_run.steps), "field_mT_median": float(np.median(field_mT)),
+            "skipped": {name: len(run.skipped) for name, (run, _) in runs.items()},
             "move_s_median": float(np.median(moves)),
             "move_s_median_small_turns": float(np.median(small)) if small else None, "n_small_turns": len(small),
             "scene": bench.scene,
@@ -264,6 +281,10 @@ def track_job(bench: TrackBench, out, rerun=None, resume: bool = False, progress
     notes = [f"resumed after {summary['resumed_steps']} logged steps: a continuation of the same NV path, not the "
              f"uninterrupted run bit for bit (the filter's particles, the ODMR noise stream and the arm restart; "
              f"docs/nv.md section 7)"] if summary["resumed_steps"] else []
+    passed_over = sum(summary["skipped"].values())
+    if passed_over:
+        notes.append(f"{passed_over} candidate field(s) had a free pose but no path there that the safety gate "
+                     f"passed: each was passed over for the next candidate (the 'skipped' records of track.jsonl)")
     return JobResult(summary, line, out, notes=notes)
 
 

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from bridge.motion import PathRefused
 from bridge.runlog import RunLogError
 from calibration.errors import DataError
 from calibration.nv_fit import fit_nv_axis
@@ -74,9 +75,13 @@ class TrackRun:
         ``tracker``, ``hold`` or ``refit``.
     steps : list of TrackStep
         Every step, in order.
+    skipped : list of str
+        Why each candidate field was passed over although it had a free pose: no path from the arm's pose to it
+        passed the safety gate (``bridge.motion.PathRefused``); the next candidate was set instead.
     """
     strategy: str
     steps: list[TrackStep]
+    skipped: list[str] = field(default_factory=list)  # candidate fields whose every path the gate refused
 
 
 def arm_clock_s(robot) -> float:
@@ -111,9 +116,11 @@ def field_magnitudes(field_range_T) -> np.ndarray:
     return np.linspace(hi, lo, MAGNITUDE_STEPS) if hi > lo else np.array([hi])
 
 
-def set_first_reachable(magnet, directions, magnitudes) -> np.ndarray:
+def set_first_reachable(magnet, directions, magnitudes, skipped: list | None = None) -> np.ndarray:
     """Put the first reachable of the directions (best first; each also as its opposite, the same NV axis) on
-    the sensor at the largest magnitude that has a free pose; the field there (sensor frame, T)."""
+    the sensor at the largest magnitude that has a free pose and a path there the safety gate passes; the field
+    there (sensor frame, T). A candidate whose every path the gate refused (nothing moved) is passed over, and
+    why is appended to ``skipped``."""
     for d in directions:
         for sign in (1.0, -1.0):
             for F in magnitudes:
@@ -121,6 +128,9 @@ def set_first_reachable(magnet, directions, magnitudes) -> np.ndarray:
                     return magnet.set_field(sign * d * F).B_predicted_T
                 except (FieldUnreachable, ConfigError):
                     continue
+                except PathRefused as err:
+                    if skipped is not None:
+                        skipped.append(str(err))
     raise FieldUnreachable("no candidate field along or near the NV estimate has a free pose in this scene")
 
 
@@ -133,7 +143,7 @@ def _tracker(steps: list[TrackStep], axis0, sigma0_rad: float, D_rad2_per_s: flo
 
 def track(magnet, measure_lines, *, axis0, duration_s: float, D_rad2_per_s: float, field_range_T=(5e-3, 20e-3),
           sigma0_rad: float = math.radians(1.0), seed: int = 0, clock=None, log=None, truth=None,
-          resume: list[TrackStep] = ()) -> TrackRun:
+          resume: list[TrackStep] = (), skipped: list | None = None) -> TrackRun:
     """Follow a tumbling NV with the field.
 
     Parameters
@@ -162,12 +172,15 @@ def track(magnet, measure_lines, *, axis0, duration_s: float, D_rad2_per_s: floa
         ``truth(t) -> axis`` of a simulated NV.
     resume : list of TrackStep
         The steps of an interrupted run (``steps_from_records``).
+    skipped : list, optional
+        Where the candidates passed over are said (``set_first_reachable``); the run's own list by default.
 
     Returns
     -------
     TrackRun
         Every step.
     """
+    skipped = [] if skipped is None else skipped
     steps = list(resume)
     tracker = _tracker(steps, axis0, sigma0_rad, D_rad2_per_s, seed)
     clock = clock or WallClock()
@@ -175,7 +188,7 @@ def track(magnet, measure_lines, *, axis0, duration_s: float, D_rad2_per_s: floa
     t_filter = (steps[-1].t_field_s + steps[-1].t_end_s) / 2 if steps else clock.now()
     while clock.now() < duration_s:
         t_move = clock.now()
-        B = _next_field(magnet, tracker, magnitudes, None if not steps else steps[-1].B_T)
+        B = _next_field(magnet, tracker, magnitudes, None if not steps else steps[-1].B_T, skipped)
         t_field = clock.now()
         nu, sigma = checked_lines(measure_lines(B))
         t_end = clock.now()
@@ -187,10 +200,10 @@ def track(magnet, measure_lines, *, axis0, duration_s: float, D_rad2_per_s: floa
                          None if truth is None else truth(t_filter))
         steps.append(step)
         _log_step(log, "track", step)
-    return TrackRun("track", steps)
+    return TrackRun("track", steps, skipped)
 
 
-def _next_field(magnet, tracker, magnitudes, B_now) -> np.ndarray:
+def _next_field(magnet, tracker, magnitudes, B_now, skipped=None) -> np.ndarray:
     """The tracker's choice, set on the sensor: the candidate with the least score plus a move cost
     (``MOVE_COST`` per radian from the field now: a move costs time in which nothing is measured); staying
     (measuring again at the field now, no move) is a candidate too."""
@@ -206,7 +219,7 @@ def _next_field(magnet, tracker, magnitudes, B_now) -> np.ndarray:
         # the magnitude now first: changing it moves the magnet along its axis, often onto another branch
         now_T = float(np.linalg.norm(B_now))
         magnitudes = [now_T, *(m for m in magnitudes if abs(m - now_T) > 1e-4)]
-    return set_first_reachable(magnet, dirs[np.argsort(score)], magnitudes)
+    return set_first_reachable(magnet, dirs[np.argsort(score)], magnitudes, skipped)
 
 
 def steps_from_records(records: list[dict], strategy: str) -> list[TrackStep]:
@@ -275,34 +288,39 @@ def _log_step(log, strategy: str, s: TrackStep) -> None:
                     "true_axis": None if s.true_axis is None else s.true_axis.tolist()})
 
 
-def hold(magnet, *, axis0, duration_s: float, field_range_T, clock, truth=None, log=None, resume=()) -> TrackRun:
+def hold(magnet, *, axis0, duration_s: float, field_range_T, clock, truth=None, log=None, resume=(),
+         skipped: list | None = None) -> TrackRun:
     """The baseline: align once along ``axis0`` and stay."""
+    skipped = [] if skipped is None else skipped
     if resume:
-        return TrackRun("hold", list(resume))
+        return TrackRun("hold", list(resume), skipped)
     t0 = clock.now()
-    B = set_first_reachable(magnet, [np.asarray(axis0, float)], field_magnitudes(field_range_T))
+    B = set_first_reachable(magnet, [np.asarray(axis0, float)], field_magnitudes(field_range_T), skipped)
     t1 = clock.now()
     step = TrackStep(t0, t1, max(duration_s, t1), B, None, np.asarray(axis0, float), 0.0,
                      None if truth is None else truth(duration_s))
     _log_step(log, "hold", step)
-    return TrackRun("hold", [step])
+    return TrackRun("hold", [step], skipped)
 
 
 def refit(magnet, measure_lines, *, axis0, duration_s: float, field_range_T, clock, truth=None, log=None,
-          resume=()) -> TrackRun:
+          resume=(), skipped: list | None = None) -> TrackRun:
     """The baseline without memory: ``REFIT_PROBES`` probe fields around the last fit, a fresh ``fit_nv_axis``
     from those alone, then ``REFIT_HOLD`` measurements along it; again until the time is up (a resumed run
     starts a new cycle around its last fit)."""
+    skipped = [] if skipped is None else skipped
     steps = list(resume)
     magnitudes = field_magnitudes(field_range_T)
     axis = steps[-1].estimate if steps else np.asarray(axis0, float)
+    measured = dict(magnet=magnet, measure_lines=measure_lines, magnitudes=magnitudes, clock=clock, truth=truth,
+                    log=log, skipped=skipped)
     azimuths = np.arange(REFIT_PROBES) * 2 * np.pi / REFIT_PROBES
     while clock.now() < duration_s:
         probes = []
         for d in cone_directions(axis, REFIT_PROBE_RAD, azimuths):
             if clock.now() >= duration_s:
                 break
-            probes.append(_measured_step(magnet, measure_lines, [d], magnitudes, clock, axis, truth, log))
+            probes.append(_measured_step(dirs=[d], estimate=axis, **measured))
         steps += probes
         if len(probes) < REFIT_PROBES:
             break
@@ -311,13 +329,13 @@ def refit(magnet, measure_lines, *, axis0, duration_s: float, field_range_T, clo
         for _ in range(REFIT_HOLD):
             if clock.now() >= duration_s:
                 break
-            steps.append(_measured_step(magnet, measure_lines, [axis], magnitudes, clock, axis, truth, log))
-    return TrackRun("refit", steps)
+            steps.append(_measured_step(dirs=[axis], estimate=axis, **measured))
+    return TrackRun("refit", steps, skipped)
 
 
-def _measured_step(magnet, measure_lines, dirs, magnitudes, clock, estimate, truth, log) -> TrackStep:
+def _measured_step(magnet, measure_lines, dirs, magnitudes, clock, estimate, truth, log, skipped) -> TrackStep:
     t_move = clock.now()
-    B = set_first_reachable(magnet, dirs, magnitudes)
+    B = set_first_reachable(magnet, dirs, magnitudes, skipped)
     t_field = clock.now()
     nu, _ = checked_lines(measure_lines(B))
     t_end = clock.now()

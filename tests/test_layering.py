@@ -143,6 +143,21 @@ def test_import_magtwin_and_its_names_load_neither_mujoco_nor_magpylib():
     assert out.stdout.strip() == ""
 
 
+HEAVY = ("mujoco", "magpylib", "mink", "ompl", "rerun", "trimesh", "coacd", "matplotlib", "toppra", "dm_control",
+         "qcodes", "dask", "scipy.spatial", "scipy.optimize", "scipy.integrate", "scipy.special", "scipy.sparse",
+         "scipy.linalg", "scipy.signal", "scipy.interpolate")
+
+
+def test_a_lab_scripts_first_line_loads_no_heavy_library():
+    """``import magtwin; magtwin.VectorMagnet`` is a lab script's first line: it loads none of the libraries that
+    made it take 2 s (scipy.integrate alone was 1.5 s, through the magnet's hole volume); they load when used."""
+    code = ("import sys, magtwin\nmagtwin.VectorMagnet\n"
+            f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == ""
+
+
 def test_no_function_is_longer_than_sixty_lines():
     """From the signature to the last line, the docstring included: a function reads at once."""
     long = []

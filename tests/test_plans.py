@@ -183,3 +183,22 @@ def test_plan_cli_writes_a_plan_and_nothing_on_error(tmp_path):
     p = subprocess.run([sys.executable, "-m", "magtwin", "plan", "--sensor-mm", "900", "0", "100", "--step-deg", "45",
                         "--out", str(out3)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "no target of 9 can be planned" in p.stderr and not out3.exists()
+
+
+def test_a_plan_carries_the_setup_it_was_made_for_and_run_uses_it(tmp_path):
+    """Issue 35, item 3: ``magtwin design --scene confocal`` then ``magtwin run plan.json --robot sim`` (no setup
+    options) runs on the confocal scene; an option that contradicts the plan names what to give instead."""
+    from calibration.calfile import setup_from_options
+    from magtwin.jobs.bridge_jobs import run
+    from twin.bench.setup_file import SetupOptions
+
+    twin = Twin(setup_from_options(SetupOptions(scene="confocal", margin_mm=6)))
+    scan = run_scan(twin, field_T=5e-3, alpha_y=grid(30, 30, 10, "alpha_y"), alpha_z=grid(30, 60, 30, "alpha_z"))
+    path = plan_sequence(twin, scan).save(tmp_path / "plan.json")
+    assert Plan.load(path).made_with == {"scene": "confocal", "margin_mm": 6}
+    done = run(SetupOptions(), path, robot="sim", hall="sim", out=tmp_path / "run")
+    assert done.exit_code == 0 and done.summary["completed"] == done.summary["total"] == 2
+    with pytest.raises(PlanError, match=r"another scene .*give --scene confocal \(the plan's\)"):
+        run(SetupOptions(scene="free"), path, robot="sim", hall="sim", out=tmp_path / "run2")
+    with pytest.raises(PlanError, match="give the plan's --margin-mm"):
+        run(SetupOptions(margin_mm=5), path, robot="sim", hall="sim", out=tmp_path / "run3")

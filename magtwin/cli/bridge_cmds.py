@@ -1,7 +1,16 @@
 """The bridge's commands: emulate ned2|hall, run, teach, runlog csv|summary."""
 from __future__ import annotations
 
-from magtwin.cli.options import PORT, Parser, add_json, add_rerun, add_setup_options, number, setup_from_args
+from magtwin.cli.options import (
+    PORT,
+    Parser,
+    add_json,
+    add_rerun,
+    add_setup_options,
+    number,
+    setup_from_args,
+    setup_options,
+)
 from magtwin.cli.output import emit
 
 CLIENTS = ["pyniryo", "pyniryo2"]
@@ -89,7 +98,7 @@ def cmd_emulate_hall(args) -> int:
 
 
 def cmd_run(args) -> int:
-    return emit(args, _jobs().run(setup_from_args(args), args.plan, robot=args.robot, client=args.client,
+    return emit(args, _jobs().run(setup_options(args), args.plan, robot=args.robot, client=args.client,
                                   hall=args.hall, out=args.out, resume=args.resume, speed=args.speed, rerun=args.rerun,
                                   refine=args.refine, motion=args.motion))
 

@@ -95,23 +95,24 @@ def add_setup_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--calibration", metavar="CAL.toml", help="apply a Hall calibration (magtwin calibrate fit)")
 
 
-def setup_from_args(args: argparse.Namespace):
-    """The Setup the setup options describe (the setup file first, then each option over it)."""
-    from twin.bench.setup_file import SetupOptions, build_setup
+def setup_options(args: argparse.Namespace):
+    """The setup options as given (``twin.bench.setup_file.SetupOptions``; None where not given)."""
+    from twin.bench.setup_file import SetupOptions
 
-    options = SetupOptions(
+    return SetupOptions(
         setup_file=args.setup, scene=args.scene, tool_file=args.tool, calibration=args.calibration,
         magnet={"grade": args.grade, "polarization_T": args.polarization_T, "count": args.magnet_count,
                 "diameter_mm": args.magnet_diameter_mm, "length_mm": args.magnet_length_mm, "hole": args.hole,
                 "hole_diameter_mm": args.hole_diameter_mm, "polarity": args.polarity},
         sensor_mm=args.sensor_mm, sensor_rpy_deg=args.sensor_rpy_deg, background_mT=args.background_mT,
         margin_mm=args.margin_mm)
-    setup, calibration = build_setup(options)
-    if not calibration:
-        return setup
-    from calibration.calfile import apply_calibration, load_calibration
 
-    return apply_calibration(setup, load_calibration(calibration))
+
+def setup_from_args(args: argparse.Namespace):
+    """The Setup the setup options describe (the setup file first, then each option over it)."""
+    from calibration.calfile import setup_from_options
+
+    return setup_from_options(setup_options(args))
 
 
 def add_json(p: argparse.ArgumentParser) -> None:

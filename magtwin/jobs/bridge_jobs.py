@@ -17,7 +17,7 @@ from bridge.safety import SafetyGate
 from bridge.teach import TeachSession
 from magtwin.jobs import JobResult
 from magtwin.progress import Progress
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, MagtwinError
 from twin.core.io import OutputFolder, check_replaceable, write_csv
 from twin.model.recording import Recorder
 from twin.model.twin import Twin
@@ -121,7 +121,7 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
     ``refine``: each waypoint with a field target finished in closed loop from the Hall reading; ``motion``:
     "smooth" for one time-optimal motion per segment where the arm executes trajectories."""
     plan = Plan.load(plan_file)
-    twin = Twin(setup)
+    twin = Twin(plan_setup(setup, plan))
     gate = SafetyGate(twin)
     prepared = _prepared(plan, twin, Path(out), resume, speed, gate)  # refused before anything connects or moves
     recorder = _recorder(rerun, twin)  # a viewer that cannot start is refused before anything connects
@@ -138,7 +138,8 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
         if recorder:
             recorder.close()
     summary = {"completed": result.completed, "total": result.total, "log": str(result.log), "stopped": result.stopped}
-    notes = [] if sensor is None or twin.setup.calibration_rms_T is not None else [LENIENT_CHECK]
+    lenient = sensor is not None and hall != "sim" and twin.setup.calibration_rms_T is None  # a sim Hall is the twin
+    notes = [LENIENT_CHECK] if lenient else []
     if result.stopped:
         print(f"magtwin run: stopped safely after {result.completed} of {result.total} waypoints: {result.stopped}; "
               f"log {result.log} (continue with --resume)", file=sys.stderr)
@@ -149,6 +150,27 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
 LENIENT_CHECK = ("no calibration in use: each waypoint's Hall reading was only checked within 1 mT + 20 % of |B| "
                  "of the uncalibrated twin; with --calibration CAL.toml the check holds the calibration's own "
                  "uncertainty (a misplaced sensor or magnet then stops the run)")
+
+
+def plan_setup(setup, plan):
+    """The setup to run ``plan`` on: ``setup`` itself when it is a Setup; for setup options (``SetupOptions``, what
+    the command line gave), the plan's own (``Plan.made_with``) with every option given on top. A plan written
+    before plans kept their options gives its built-in scene."""
+    from calibration.calfile import setup_from_options
+    from twin.bench.setup_file import SetupOptions, with_recipe
+    from twin.core.assets import builtin_scenes
+
+    if not isinstance(setup, SetupOptions):
+        return setup
+    made_with = plan.made_with or ({"scene": plan.setup.get("scene")} if plan.setup.get("scene") in builtin_scenes()
+                                   else {})
+    try:
+        return setup_from_options(with_recipe(setup, made_with))
+    except MagtwinError as err:
+        if not made_with:
+            raise
+        raise ConfigError(f"the setup this plan was made with cannot be built again ({err}); give its options "
+                          f"(--scene, --tool, --calibration, --setup)") from None
 
 
 def _prepared(plan, twin, out: Path, resume: bool, speed: float, gate):

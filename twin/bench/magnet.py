@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.integrate import quad
 
 from twin.core.errors import MagnetSpecError, PayloadError
 
@@ -51,6 +50,8 @@ Magnetisation = Literal["axial", "diametric"]
 def radial_hole_volume(hole_radius: float, magnet_radius: float) -> float:
     """Volume of a cylindrical through cross-hole (radius a) in a cylinder of radius R, axes crossing at right
     angles: V = int_{-a}^{a} 2 sqrt(a^2 - z^2) * 2 sqrt(R^2 - z^2) dz."""
+    from scipy.integrate import quad  # here, not at the top: scipy.integrate costs 0.5 s of every `import magtwin`
+
     a, R = hole_radius, magnet_radius
     value, _ = quad(lambda z: 4.0 * math.sqrt(max(a * a - z * z, 0.0)) * math.sqrt(max(R * R - z * z, 0.0)),
                     -a, a, epsabs=1e-15, epsrel=1e-12)

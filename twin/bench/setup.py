@@ -174,6 +174,9 @@ class Setup:
     calibration_rms_T : float or None
         The calibration's residual RMS after its fit (T, per component): how far a reading scatters about the
         calibrated prediction, which the bridge's field check scales by (None: no calibration).
+    recipe : dict or None
+        The setup options it was built from, files as absolute paths (``twin.bench.setup_file.SetupOptions``):
+        a plan keeps them, so that ``magtwin run`` rebuilds the setup the plan was made for.
 
     Examples
     --------
@@ -191,6 +194,7 @@ class Setup:
     hall_gain: tuple | None = None  # 3x3 Hall gain/cross-axis matrix of the calibration (sensor frame), if fitted
     arm: ArmCorrection = field(default_factory=ArmCorrection)  # joint zeros (a calibration's), link errors
     calibration_rms_T: float | None = None  # the calibration's residual RMS (T, per component), for the field check
+    recipe: dict | None = field(default=None, compare=False)  # the options it was built from (plans keep them)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.margin_m) and 0 <= self.margin_m <= 0.05):

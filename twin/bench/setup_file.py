@@ -22,7 +22,7 @@ units (mm, degrees, mT); relative paths in a file are relative to the file's fol
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Annotated
 
@@ -93,6 +93,30 @@ class SetupOptions:
     margin_mm: float | None = None
 
 
+RECIPE_FILES = ("setup_file", "tool_file", "calibration")  # the options that name files
+
+
+def recipe(o: SetupOptions) -> dict:
+    """``o`` as plain JSON, every file option as an absolute path (a scene counts as a file when it is a path)."""
+    out = {k: v for k, v in asdict(o).items() if v not in (None, {}, [])}
+    out["magnet"] = {k: v for k, v in o.magnet.items() if v is not None}
+    for key in (*RECIPE_FILES, "scene"):
+        value = out.get(key)
+        if value and (key != "scene" or Path(value).suffix):
+            out[key] = str(Path(value).expanduser().resolve())
+    return {k: v for k, v in out.items() if v not in ({}, None)}
+
+
+def with_recipe(o: SetupOptions, made_with: dict) -> SetupOptions:
+    """``o`` with every option it leaves unset taken from ``made_with`` (a plan's ``recipe``): what a plan's own
+    setup is, unless the command line says otherwise."""
+    given = asdict(o)
+    fields = {k: v for k, v in made_with.items() if k in given and k != "magnet" and given[k] is None}
+    stored = made_with.get("magnet") if isinstance(made_with.get("magnet"), dict) else {}
+    magnet = {**stored, **{k: v for k, v in o.magnet.items() if v is not None}}
+    return replace(o, **fields, magnet=magnet)
+
+
 def read_setup_file(path: Path | str) -> SetupFile:
     data = read_toml(path, "setup file")
     if not data:
@@ -122,7 +146,7 @@ def build_setup(o: SetupOptions) -> tuple[Setup, str | None]:
     margin_mm = o.margin_mm if o.margin_mm is not None else f.setup.margin_mm
     base = BasePose(xy_m=(f.base.xy_mm[0] * 1e-3, f.base.xy_mm[1] * 1e-3), yaw_rad=math.radians(f.base.yaw_deg))
     setup = Setup(scene=scene, tool=tool, sensor=sensor, background_T=tuple(b * 1e-3 for b in background),
-                  margin_m=margin_mm * 1e-3, base=base)
+                  margin_m=margin_mm * 1e-3, base=base, recipe=recipe(o))
     return setup, (o.calibration or _resolve(f.setup.calibration, folder) or None)
 
 

@@ -4,15 +4,19 @@ R = Rz(yaw) Ry(pitch) Rx(roll)."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from twin.core.lazy import lazy_module
+
+transform = lazy_module("scipy.spatial.transform")  # scipy.spatial costs 0.3 s: imported on first use
+
 
 
 def rpy_to_matrix(rpy) -> np.ndarray:
-    return Rotation.from_euler("xyz", rpy).as_matrix()  # scipy lower case = extrinsic = URDF rpy
+    return transform.Rotation.from_euler("xyz", rpy).as_matrix()  # scipy lower case = extrinsic = URDF rpy
 
 
 def wxyz_from_matrix(R) -> np.ndarray:
-    return np.roll(Rotation.from_matrix(R).as_quat(), 1, axis=-1)
+    return np.roll(transform.Rotation.from_matrix(R).as_quat(), 1, axis=-1)
 
 
 def angle_between(a, b) -> np.ndarray:

@@ -23,18 +23,19 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from twin.bench.magnet import MU0, ToolSpec
 from twin.core.lazy import lazy_module
+
+transform = lazy_module("scipy.spatial.transform")  # scipy.spatial costs 0.3 s: imported on first use
 
 magpy = lazy_module("magpylib")
 
 FieldModel = Literal["exact", "dipole"]
 
-# Rotations taking a magpylib cylinder's local z axis onto magnet-frame axes.
-_Z_TO_X = Rotation.from_euler("y", 90, degrees=True).as_matrix()
-_Z_TO_Y = Rotation.from_euler("x", -90, degrees=True).as_matrix()
+# Rotations taking a magpylib cylinder's local z axis onto magnet-frame axes (+90 deg about y, -90 deg about x).
+_Z_TO_X = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+_Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -94,8 +95,8 @@ def seated(sources: CylinderSources, seat) -> CylinderSources:
 
     A source k at x_k with rotation R_k and own-frame polarization p_k becomes x_k' = T x_k + o, R_k' = T R_k,
     p_k' = R_k^T M R_k p_k (T the tilt, M the magnetisation error): its magnet-frame polarization is T M R_k p_k."""
-    return moved_sources(sources, np.asarray(seat.offset_m, float), Rotation.from_rotvec(seat.tilt_rotvec).as_matrix(),
-                         Rotation.from_rotvec(seat.magnetisation_rotvec).as_matrix())
+    return moved_sources(sources, np.asarray(seat.offset_m, float), transform.Rotation.from_rotvec(seat.tilt_rotvec).as_matrix(),
+                         transform.Rotation.from_rotvec(seat.magnetisation_rotvec).as_matrix())
 
 
 def moved_sources(sources: CylinderSources, offset: np.ndarray, T: np.ndarray, M: np.ndarray,

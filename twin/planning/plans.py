@@ -111,6 +111,7 @@ class _PlanFile(_Strict):
     waypoints: Annotated[list[_Waypoint], Field(min_length=1)]
     segments: list[_Segment]
     skipped: list[_Skipped] = []
+    made_with: dict[str, Any] = {}
 
 
 # --- typed plan ---------------------------------------------------------------------------------------------
@@ -203,6 +204,10 @@ class Plan:
         Free text.
     source_sha256 : str or None
         The digest of the file it was loaded from.
+    made_with : dict
+        The setup options it was made with (``Setup.recipe``: scene, files as absolute paths, numbers): what
+        ``magtwin run`` builds the setup from unless told otherwise. Not part of the digest: ``setup`` is what
+        the bridge checks.
     """
     setup: dict
     waypoints: list[Waypoint] = field(default_factory=list)
@@ -211,6 +216,7 @@ class Plan:
     limits: dict = field(default_factory=dict)
     comment: str = ""
     source_sha256: str | None = field(default=None, compare=False)  # the digest in the file it was read from
+    made_with: dict = field(default_factory=dict)  # the setup options it was made with (Setup.recipe)
 
     @property
     def n_targets(self) -> int:
@@ -230,7 +236,7 @@ class Plan:
         body = json.loads(json.dumps(body))  # plain JSON types, so the digest is what a reader recomputes
         return {"format": FORMAT, "version": VERSION, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "magtwin_version": __version__, "content_sha256": content_digest(body), "comment": self.comment,
-                **body, "skipped": self.skipped}
+                **body, "skipped": self.skipped, "made_with": json.loads(json.dumps(self.made_with))}
 
     @property
     def content_sha256(self) -> str:
@@ -258,7 +264,7 @@ class Plan:
             raise PlanError(f"{where}: its content does not match its content_sha256 (the file was edited after "
                             f"magtwin wrote it; only labels, the comment and the skipped list may be edited): re-plan")
         plan = cls(setup=f.setup, limits=f.limits.model_dump(), comment=f.comment, source_sha256=digest,
-                   skipped=[s.model_dump() for s in f.skipped],
+                   skipped=[s.model_dump() for s in f.skipped], made_with=f.made_with,
                    waypoints=[Waypoint(w.index, w.label, np.array(w.q_rad), w.t_s, np.array(w.B_pred_mT) * 1e-3,
                                        None if w.target is None else w.target.model_dump(exclude_none=False))
                               for w in f.waypoints],
@@ -423,6 +429,20 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
+# What to give ``magtwin run`` when a plan's setup differs from the current one, by fingerprint key.
+FIX_OPTION = {
+    "scene": "give --scene {theirs} (the plan's), or re-plan for this setup",
+    "scene_sha256": "the scene file changed since the plan was made: re-plan (or restore the scene)",
+    "tool": "give the plan's --tool (or magnet options), or re-plan for this setup",
+    "sensor_position_m": "give the plan's --sensor-mm (or --setup, --calibration), or re-plan for this setup",
+    "sensor_rotation": "give the plan's --sensor-rpy-deg (or --setup, --calibration), or re-plan for this setup",
+    "margin_m": "give the plan's --margin-mm, or re-plan for this setup",
+    "background_T": "give the plan's --background-mT (or --calibration), or re-plan for this setup",
+    "calibration": "give the plan's --calibration CAL.toml (or none), or re-plan for this setup",
+    "base": "give the plan's --setup (its [base]), or re-plan for this setup",
+}
+
+
 def check_setup(plan: Plan, fingerprint: dict) -> None:
     """PlanError naming the first field where the plan's setup differs from ``fingerprint``."""
     made_for = plan.setup if isinstance(plan, Plan) else plan.get("setup", {})
@@ -436,7 +456,7 @@ def check_setup(plan: Plan, fingerprint: dict) -> None:
                 theirs = theirs[:12] if isinstance(theirs, str) else theirs
                 ours = ours[:12]
             raise PlanError(f"plan was made for another {what} ({where}: plan {theirs}, current setup {ours}); "
-                            f"re-plan for this setup")
+                            f"{FIX_OPTION.get(key, 're-plan for this setup').format(theirs=theirs)}")
 
 
 # How far a waypoint's stored field may be from what the twin says of its joints (the file keeps mT to 1e-6, so

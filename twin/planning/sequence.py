@@ -115,7 +115,7 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
     """
     stops = _ordered(stops_from_scan(stops) if hasattr(stops, "points") else stops, order, q_home)
     checker = checker or PoseIK(twin).checker
-    plan = Plan(setup=setup_fingerprint(twin, calibration),
+    plan = Plan(setup=setup_fingerprint(twin, calibration), made_with=twin.setup.recipe or {},
                 limits={"velocity_rad_s": VELOCITY_LIMITS.tolist(), "acceleration_rad_s2": ACCELERATION_LIMITS.tolist()})
     q_home = np.asarray(q_home, float)
     plan.waypoints.append(Waypoint(0, "home", q_home, 0.0, twin.state(q_home).B_sensor))
