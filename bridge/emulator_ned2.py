@@ -34,6 +34,15 @@ from bridge.sim_robot import SimRobot
 
 MAX_MESSAGE_BYTES = 65535  # the 2-byte length header's limit
 IDLE_TIMEOUT_S = 600.0  # a client silent this long is disconnected
+MAX_CLIENTS = 64  # connections served at once (a thread each); beyond them the longest idle one is closed
+
+
+def _close(conn: socket.socket) -> None:
+    try:  # shutdown first: a close alone leaves the connection's own thread blocked in recv on Linux
+        conn.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
+    conn.close()
 
 
 def send_message(sock: socket.socket, obj: dict) -> None:
@@ -69,6 +78,8 @@ def decode_request(body: bytes) -> tuple[str, list] | str:
         return "the message is not UTF-8"
     except ValueError as err:
         return f"the message is not JSON ({err})"
+    except RecursionError:
+        return "the message is JSON nested too deeply to be a request"
     if not isinstance(msg, dict):
         return f"the message is a JSON {type(msg).__name__}, not an object"
     name, params = msg.get("command"), msg.get("param_list", [])
@@ -129,6 +140,8 @@ class Ned2Emulator:
         self.refused_messages = 0
         self._stall_s = 0.0
         self._command_lock = threading.Lock()  # the arm does one thing at a time
+        self._clients: dict = {}  # connection -> [last activity (monotonic s), in a command]
+        self._clients_lock = threading.Lock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
@@ -166,30 +179,59 @@ class Ned2Emulator:
         self.stop()
 
     def _serve(self) -> None:
+        """Accept for as long as the emulator runs, whatever the peers do: at most MAX_CLIENTS connections are
+        served at once (a thread each), and a new one beyond them closes the one idle the longest, so idle
+        connections held open can neither exhaust the process nor lock the arm's client out."""
         while not self._stop.is_set():
             try:
                 conn, _ = self._server.accept()
-            except (socket.timeout, OSError):
+            except (socket.timeout, OSError):  # OSError: out of file descriptors for a moment, among others
+                time.sleep(0.01)
                 continue
+            try:
+                self._admit(conn)
+            except Exception:  # noqa: BLE001 - no thread to spare, or anything else: this peer waits, the server goes on
+                _close(conn)
+
+    def _admit(self, conn: socket.socket) -> None:
+        with self._clients_lock:
             self._threads = [t for t in self._threads if t.is_alive()]
-            self._spawn(self._serve_client, "ned2-client", conn)
+            if len(self._clients) >= MAX_CLIENTS:
+                idle = min((c for c in self._clients if not self._clients[c][1]), key=lambda c: self._clients[c][0],
+                           default=None)
+                if idle is None:  # every connection is in a command: this one waits its turn elsewhere
+                    _close(conn)
+                    return
+                _close(idle)
+                del self._clients[idle]
+            self._clients[conn] = [time.monotonic(), False]
+        self._spawn(self._serve_client, "ned2-client", conn)
 
     def _serve_client(self, conn: socket.socket) -> None:
-        with conn:
+        try:
             conn.settimeout(0.2)
-            reader, last = _Reader(conn), time.monotonic()
-            while not self._stop.is_set() and time.monotonic() - last < self.idle_timeout_s:
+            reader = _Reader(conn)
+            while not self._stop.is_set() and conn in self._clients:
+                if time.monotonic() - self._clients[conn][0] > self.idle_timeout_s:
+                    return
                 try:
                     body = reader.poll()
                 except (EOFError, OSError):
                     return
                 if body is None:
                     continue
-                last = time.monotonic()
+                self._clients[conn][:] = [time.monotonic(), True]
                 try:
                     send_message(conn, self._reply(body))
                 except OSError:
                     return
+                self._clients[conn][:] = [time.monotonic(), False]
+        except (KeyError, OSError):  # evicted meanwhile
+            return
+        finally:
+            with self._clients_lock:
+                self._clients.pop(conn, None)
+            _close(conn)
 
     def _reply(self, body: bytes) -> dict:
         request = decode_request(body)
@@ -243,10 +285,12 @@ class Ned2Emulator:
         return [[1, "Learning mode set"]]
 
     def _cmd_set_arm_max_velocity(self, percent):
-        value = float(percent)
-        if not 0 < value <= 100:
-            raise ValueError(f"velocity percentage must be in (0, 100], got {percent!r}")
-        self.velocity_percent = value
+        """A whole percentage 1..200, as pyniryo checks it (the emulated arm moves no faster than at 100);
+        anything else is refused: a speed of 1e-9 would make the next move's timing arrays terabytes long."""
+        if isinstance(percent, bool) or not isinstance(percent, (int, float)) or not math.isfinite(percent) \
+                or percent != int(percent) or not 1 <= percent <= 200:
+            raise ValueError(f"velocity percentage must be a whole number 1..200, got {percent!r:.40}")
+        self.velocity_percent = min(int(percent), 100)
         return []
 
     def _cmd_get_joints(self):

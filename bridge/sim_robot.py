@@ -28,6 +28,7 @@ from twin.planning.paths import time_parameterize
 mujoco = lazy_module("mujoco")
 
 SETTLE_S = 0.3
+MIN_SPEED = 0.01  # the slowest move the arm is asked for is a guarded touch at 0.05
 SETTLED_RAD_S = 2e-5  # below this every joint is at rest (docs/bridge.md section 2)
 
 
@@ -79,8 +80,8 @@ class SimRobot(RobotLink):
         """Move to q (blocking) along the rest-to-rest profile; RobotError when the move cannot start or is
         stopped before its end (by ``stop()`` or the collision detection)."""
         q = self._checked_target(q)
-        if not (0 < speed <= 1):
-            raise RobotError(f"speed must be in (0, 1], got {speed}")
+        if not (MIN_SPEED <= speed <= 1):  # NaN fails too; a speed of 1e-9 would be a move of years
+            raise RobotError(f"speed must be in [{MIN_SPEED:g}, 1] of the maximum, got {speed!r}")
         self._run(time_parameterize(np.stack([self.joints(), q]), VELOCITY_LIMITS * speed,
                                     ACCELERATION_LIMITS * speed))
 

@@ -587,6 +587,15 @@ def _result(model, b, W, x, names, ident, params, before) -> BenchCalibration:
                             scatter=scatter)
 
 
+def correlation_advice(a: str, b: str, rho: float) -> str:
+    """What a strong correlation of two fitted parameters means and what can be done about it."""
+    return (f"{a} and {b} are {rho:+.3f} correlated on these poses: the fit fixes their combination (the twin's "
+            f"predictions, which set_field uses, are as good as the residual says; each one's sigma is how well it "
+            f"alone is known). To separate them, calibrate on poses that move them differently: a longer plan "
+            f"(magtwin calibrate plan --poses 300) or a scene with more room for the wrist (the free scene); more "
+            f"readings of the same poses will not")
+
+
 def _warnings(x: dict, names: list[str], corr: np.ndarray, cond: float) -> list[str]:
     out = []
     if not math.isfinite(cond) or cond > 1e8:
@@ -594,7 +603,7 @@ def _warnings(x: dict, names: list[str], corr: np.ndarray, cond: float) -> list[
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
             if abs(corr[i, j]) > CORRELATION_WARNING:
-                out.append(f"{names[i]} and {names[j]} are {corr[i, j]:+.3f} correlated: add poses that separate them")
+                out.append(correlation_advice(names[i], names[j], corr[i, j]))
     sensor = np.array([x[n] for n in SENSOR_MODEL])
     out += _implausible(sensor)
     tilt = math.degrees(np.linalg.norm([x[f"moment_tilt_{a}_rad"] for a in "xyz"]))

@@ -79,10 +79,25 @@ class _Meta(_Strict):
     id: str
     created_utc: str = ""
     source: str = ""
-    n_points: int = 0
-    residual_rms_before_mT: float | None = None
-    residual_rms_after_mT: float | None = None
+    n_points: int = 0  # 0: not recorded (files of earlier versions)
+    residual_rms_before_mT: FiniteFloat | None = None
+    residual_rms_after_mT: FiniteFloat | None = None
     model: Literal["bench", "sensor"] = "sensor"
+
+    @field_validator("n_points")
+    @classmethod
+    def _counted(cls, v):
+        if v != 0 and not MIN_POSES <= v <= 1_000_000:
+            raise ValueError(f"must be the number of readings fitted ({MIN_POSES} or more; 0 when not recorded), got "
+                             f"{v}")
+        return v
+
+    @field_validator("residual_rms_before_mT", "residual_rms_after_mT")
+    @classmethod
+    def _residual(cls, v):
+        if v is not None and not 0 <= v <= 1000:
+            raise ValueError(f"a residual RMS is 0..1000 mT, got {v}")
+        return v
 
     @field_validator("id")
     @classmethod
@@ -93,10 +108,12 @@ class _Meta(_Strict):
 
 
 Row = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+MIN_POSES = 12  # distinct poses a calibration needs (the sensor model's 10 parameters, and some to spare)
 SCALE_RANGE = (0.5, 1.5)
 MAX_HALL_OFFSET_MT = 10.0
 MAX_SENSOR_SHIFT_M = 0.025  # a sensor placed by hand is a few mm off; further, the calibration is another bench's
 GAIN_SINGULAR_RANGE = (0.5, 2.0)
+MAX_GAIN_TURN_DEG = 10.0  # the rotational part a gain matrix may have (cross-axis terms of a few per cent)
 
 
 class _Sensor(_Strict):
@@ -145,11 +162,15 @@ def gain_problem(K: np.ndarray) -> str | None:
     axis gains, which a TLE493D keeps within a few per cent of 1; a negative determinant is a mirror."""
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
         return "the gain matrix must be 3 x 3 finite numbers"
-    s = np.linalg.svd(K, compute_uv=False)
+    u, s, vt = np.linalg.svd(K)
     if np.linalg.det(K) <= 0 or s.min() < GAIN_SINGULAR_RANGE[0] or s.max() > GAIN_SINGULAR_RANGE[1]:
         return (f"the gain matrix has axis gains {np.round(s, 3).tolist()} and determinant "
                 f"{np.linalg.det(K):.3g}: a Hall sensor's are within {GAIN_SINGULAR_RANGE[0]}-"
                 f"{GAIN_SINGULAR_RANGE[1]} with a positive determinant")
+    turn = float(np.degrees(np.arccos(np.clip((np.trace(u @ vt) - 1) / 2, -1, 1))))  # K's rotational part
+    if turn > MAX_GAIN_TURN_DEG:
+        return (f"the gain matrix turns the field by {turn:.1f} deg: a chip's cross-axis terms turn it by a degree "
+                f"or so; a sensor mounted turned is its pose ([sensor] rpy_deg), not its gain")
     return None
 
 
@@ -162,6 +183,14 @@ class _Fit(_Strict):
     identified: list[str] = []
     held: list[str] = []
     sigma: dict[str, FiniteFloat] = {}
+
+    @field_validator("sigma")
+    @classmethod
+    def _positive(cls, v):
+        bad = next((k for k, s in v.items() if not s >= 0), None)
+        if bad is not None:
+            raise ValueError(f"a standard error is >= 0; {bad} = {v[bad]}")
+        return v
 
 
 class CalFile(_Strict):

@@ -30,7 +30,17 @@ transform = lazy_module("scipy.spatial.transform")
 
 NAMES = ["dx_m", "dy_m", "dz_m", "rot_x_rad", "rot_y_rad", "rot_z_rad", "polarization_scale",
          "offset_x_T", "offset_y_T", "offset_z_T"]
-GAIN_NAMES = [f"K{i}{j}" for i in range(3) for j in range(3)]
+GAIN_NAMES = ["K00", "K01", "K02", "K11", "K12", "K22"]  # the gain's symmetric part (docs/calibration.md section 4)
+_UPPER = np.triu_indices(3)
+
+
+def gain_matrix(upper) -> np.ndarray:
+    """The symmetric gain matrix I + S from S's upper triangle (6,): a chip's axis gains and cross-axis terms. Its
+    rotational part is the sensor's rotation, which the fit keeps in the sensor pose, not in K (K R^T of any
+    sensor is P U R^T = P (R U^T)^T with P symmetric: one polar decomposition, so the split is unique)."""
+    S = np.zeros((3, 3))
+    S[_UPPER] = upper
+    return np.eye(3) + S + np.triu(S, 1).T
 # Parameter scales for conditioning: 1 mm, 1 deg, 1 %, 0.1 mT, gain 1 %
 SCALES = np.array([1e-3] * 3 + [math.radians(1)] * 3 + [0.01] + [1e-4] * 3)
 
@@ -107,14 +117,15 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
     b_sensor_T : array_like, shape (N, 3)
         Readings, sensor frame (T).
     with_gain : bool
-        Also fit a 3x3 gain/cross-axis matrix (it absorbs the sensor's rotation).
+        Also fit the chip's symmetric 3x3 gain and cross-axis matrix (``gain_matrix``); the sensor's rotation stays
+        in the sensor pose.
 
     Returns
     -------
     HallCalibration
         The parameters, standard errors, correlations and warnings.
     """
-    n_params = len(NAMES) + (9 - 3 if with_gain else 0)
+    n_params = len(NAMES) + (len(GAIN_NAMES) if with_gain else 0)
     _, _, mpos, mrot = twin.magnet_poses(np.asarray(Q, float))
     bare_field = twin.field.__class__(twin.field.sources, np.zeros(3))
     p_nom, R_nom = twin.sensor_pos, twin.sensor_rot
@@ -127,16 +138,12 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
         Bw = s * bare_field.world(p_nom + dp, mpos, mrot)
         B = Bw @ R  # R^T B per row
         if with_gain:
-            K = np.eye(3) + x[10:19].reshape(3, 3)
-            B = B @ K.T
+            B = B @ gain_matrix(x[10:16]).T
         return B + o
 
-    scales = np.concatenate([SCALES, np.full(9, 0.01)]) if with_gain else SCALES
-    x0 = np.concatenate([np.zeros(6), [1.0], np.zeros(3), np.zeros(9) if with_gain else []])
-    free = np.ones(len(x0), bool)
-    if with_gain:
-        free[3:6] = False  # K absorbs rotation
-    idx = np.flatnonzero(free)
+    scales = np.concatenate([SCALES, np.full(len(GAIN_NAMES), 0.01)]) if with_gain else SCALES
+    x0 = np.concatenate([np.zeros(6), [1.0], np.zeros(3), np.zeros(len(GAIN_NAMES)) if with_gain else []])
+    idx = np.arange(len(x0))
 
     def residuals(z):
         x = x0.copy()
@@ -144,7 +151,8 @@ def fit_hall(twin, Q, b_sensor_T, *, with_gain: bool = False) -> HallCalibration
         return (predict(x) - b).ravel() / 1e-4  # in units of 0.1 mT
 
     before = float(np.sqrt(np.mean((nominal_pred - b) ** 2)))
-    fit = optimize.least_squares(residuals, x0[idx] / scales[idx], method="lm", xtol=1e-12, ftol=1e-12)
+    fit = optimize.least_squares(residuals, x0[idx] / scales[idx], method="lm", xtol=1e-12, ftol=1e-12,
+                                 max_nfev=100 * (len(idx) + 1))
     x = x0.copy()
     x[idx] = fit.x * scales[idx]
     return _calibration(fit, x, idx, scales, with_gain, before, len(Q))
@@ -170,16 +178,39 @@ def _calibration(fit, x, idx, scales, with_gain: bool, before: float, n: int) ->
     for i in range(len(idx)):
         for j in range(i + 1, len(idx)):
             if abs(corr[i, j]) > 0.95:
-                warnings.append(f"{free_names[i]} and {free_names[j]} are {corr[i, j]:+.3f} correlated: add poses "
-                                f"that separate them")
-    if with_gain:
-        warnings.append("with a gain matrix the sensor rotation offset is absorbed into K (rot_* fixed at 0)")
+                warnings.append(f"{free_names[i]} and {free_names[j]} are {corr[i, j]:+.3f} correlated on these "
+                                f"poses: the fit fixes their combination; poses that move them differently (magtwin "
+                                f"calibrate plan) separate them, more readings of the same poses do not")
     warnings += _implausible(x)
     values = {n_: float(x[i]) for i, n_ in enumerate(names)}
     sigmas = {n_: 0.0 for n_ in names}
     sigmas.update({free_names[k]: float(sig[k]) for k in range(len(idx))})
     return HallCalibration(values, sigmas, corr, cond, before, float(np.sqrt(np.mean(r**2))), r.reshape(-1, 3),
-                           n, np.eye(3) + x[10:19].reshape(3, 3) if with_gain else None, warnings)
+                           n, gain_matrix(x[10:16]) if with_gain else None, warnings)
+
+
+MIN_DISTINCT_POSES = 12  # a calibration fitted to fewer distinct poses is refused (calibration.calfile.MIN_POSES)
+MISFIT_FRACTION = 0.25  # readings off the best sensor-model fit by a quarter of their size are another bench's
+
+
+def check_calibration_data(twin, Q, b_sensor_T) -> HallCalibration:
+    """DataError in one line, within seconds, when Hall data cannot make a calibration: fewer than
+    MIN_DISTINCT_POSES distinct poses (twenty readings of one pose are one pose), or readings that no sensor pose,
+    magnet strength and offset of this setup explain (random numbers, another bench's data, wrong units), which
+    the whole-bench fit would chase for minutes. Returns the sensor-model fit it made to tell."""
+    Q = np.asarray(Q, float)
+    distinct = len(np.unique(np.round(Q, 6), axis=0))
+    if distinct < MIN_DISTINCT_POSES:
+        raise DataError(f"{distinct} distinct pose(s) in {len(Q)} readings: a calibration needs at least "
+                        f"{MIN_DISTINCT_POSES} poses that turn and move the magnet (magtwin calibrate plan designs "
+                        f"them); nothing written")
+    quick = fit_hall(twin, Q, b_sensor_T)
+    size = float(np.sqrt(np.mean(np.square(b_sensor_T))))
+    if quick.residual_rms_after_T > max(MISFIT_FRACTION * size, 1e-3):
+        raise DataError(f"the readings do not follow this setup's field: the best sensor pose leaves "
+                        f"{quick.residual_rms_after_T * 1e3:.2f} mT RMS of readings {size * 1e3:.2f} mT RMS; are they "
+                        f"this bench's (scene, magnet, the columns' order and units)? nothing written")
+    return quick
 
 
 def fit_frame_offsets(B_world_pred, b_sensor_T, sensor_rot, axes=(1, 2)) -> np.ndarray:

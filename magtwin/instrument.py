@@ -57,6 +57,7 @@ MAGNITUDE_TOL_T = 0.05e-3
 FEED_FORWARD_RANGE_RAD = 0.3  # the last pose's sag predicts a pose this near (per joint) well enough
 SAG_ROOM_M = 2e-3  # clearance beyond the margin a pose needs for the sag correction (~1 mrad over ~0.5 m)
 HALL_SAMPLES = 8
+MAX_HALL_SAMPLES = 4096  # a minute of the kit's stream: more is a mistake, not a measurement
 
 
 @dataclass(frozen=True)
@@ -186,6 +187,7 @@ class VectorMagnet:
     def __init__(self, robot="sim", scene: str | None = None, calibration=None, hall=None, *, client: str = "pyniryo",
                  setup=None, speed: float = 0.3, log_dir=None, method: str = "auto", prefer: str = "clearance",
                  motion: str = "smooth"):
+        _check_kinds(robot=robot, scene=scene, calibration=calibration, hall=hall, setup=setup, log_dir=log_dir)
         self.setup = _setup(scene, setup, calibration)
         self.twin = Twin(self.setup)
         self.designer = FieldDesigner(self.twin)
@@ -225,9 +227,10 @@ class VectorMagnet:
             axis = fit.axis
         elif axis is None:
             axis = direction(np.radians(alpha_y_deg or 0.0), np.radians(alpha_z_deg or 0.0))
-        a = np.asarray(axis, float)
-        if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) == 0:
+        a = _vector(axis, "the NV axis")
+        if not np.any(a):
             raise ConfigError(f"the NV axis must be 3 finite components, not all zero; got {a.tolist()}")
+        a = a / np.max(np.abs(a))  # a direction: scaled first, so that [1e308, 1e308, 0] does not overflow its norm
         self._nv_rotation = nv_frame(a, strain_azimuth_rad)
         return self._nv_rotation[:, 2].copy()
 
@@ -289,7 +292,13 @@ class VectorMagnet:
         return None if self._worker is None else self._worker.result(timeout_s)
 
     def get_field(self, hall_samples: int = HALL_SAMPLES) -> FieldReading:
+        """The field now: the twin's at the arm's measured joints, and the Hall reading of ``hall_samples``
+        samples (a whole number 1..MAX_HALL_SAMPLES) when a sensor is connected."""
         self._check_open("get_field")
+        if isinstance(hall_samples, bool) or not isinstance(hall_samples, (int, np.integer)) \
+                or not 1 <= hall_samples <= MAX_HALL_SAMPLES:
+            raise ConfigError(f"get_field(hall_samples) takes a whole number of samples 1..{MAX_HALL_SAMPLES}, got "
+                              f"{hall_samples!r:.40}")
         with self._lock:
             self._q = self.robot.joints()
             reading = self.hall.read(hall_samples) if self.hall is not None else None
@@ -318,12 +327,15 @@ class VectorMagnet:
 
     def close(self) -> None:
         """Stop a move in progress, end the session log and close the links this instrument opened; a second
-        call does nothing, and every other method then raises ``ConfigError``."""
+        call does nothing, and every other method then raises ``ConfigError``. A ``set_field`` in another thread
+        is stopped and finished (its caller gets ``MotionStopped``) before anything is closed."""
         if getattr(self, "_closed", False):
             return
         self._closed = True
-        if self.is_ramping():
-            self.stop()
+        self.stop()
+        with self._lock:  # whatever request holds the arm ends (stopped) before its links and log go
+            pass
+        if self._worker is not None:
             self._worker.join()
         self.log.append({"type": "close", "requests": self._requests})
         self.log.close()
@@ -488,21 +500,41 @@ class _Worker(threading.Thread):
         return self._result
 
 
-def _vector(B_T) -> np.ndarray:
-    """A field request as a (3,) float array in tesla; a string, even a numeric one, is refused (it is a unit
-    mix-up waiting to happen: "5" read as 5 T)."""
+def _vector(B_T, what: str = "a field") -> np.ndarray:
+    """A request's vector as a (3,) float array (a field in tesla, an axis); a string, even a numeric one, is
+    refused (it is a unit mix-up waiting to happen: "5" read as 5 T)."""
     text = (str, bytes)
+    unit = " in tesla" if what == "a field" else ""
     if isinstance(B_T, text) or (isinstance(B_T, np.ndarray) and B_T.dtype.kind in "USO" and
                                  any(isinstance(b, text) for b in B_T.ravel().tolist())) or (
             isinstance(B_T, (list, tuple)) and any(isinstance(b, text) for b in B_T)):
-        raise ConfigError(f"a field is three numbers in tesla, not text: got {B_T!r:.80}")
+        raise ConfigError(f"{what} is three numbers{unit}, not text: got {B_T!r:.80}")
     try:
         B = np.asarray(B_T, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ConfigError(f"a field is three numbers in tesla, got {B_T!r:.80}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(f"{what} is three numbers{unit}, got {B_T!r:.80}") from None
     if B.shape != (3,) or not np.all(np.isfinite(B)):
-        raise ConfigError(f"a field is three finite numbers in tesla, got {B.tolist()!r:.80}")
+        raise ConfigError(f"{what} is three finite numbers{unit}, got {B.tolist()!r:.80}")
     return B
+
+
+def _check_kinds(**given) -> None:
+    """ConfigError naming the first argument of the wrong kind (``robot=None``, ``scene=123``): one line, not an
+    AttributeError from deep inside."""
+    from bridge.hall import HallSensor
+    from bridge.robot import RobotLink
+
+    path = (str, os.PathLike)
+    kinds = {"robot": ((str, RobotLink), '"sim", "HOST[:PORT]" or a RobotLink'),
+             "scene": ((str, os.PathLike, type(None)), "a scene name or a path to a scene .xml"),
+             "calibration": ((*path, type(None)), "a path to a cal.toml"),
+             "hall": ((*path, HallSensor, type(None)), 'None, "sim", a serial device or a HallSensor'),
+             "setup": ((Setup, type(None)), "a twin Setup"),
+             "log_dir": ((*path, type(None)), "a folder")}
+    for name, value in given.items():
+        allowed, says = kinds[name]
+        if not isinstance(value, allowed) or (isinstance(value, str) and not value.strip()):
+            raise ConfigError(f"VectorMagnet({name}=...) takes {says}, got {value!r:.60}")
 
 
 def _setup(scene, setup, calibration):

@@ -61,7 +61,10 @@ def _pyniryo_still_works(emu):
     (_packet({"command": "MOVE", "param_list": "x"}), "list 'param_list'"),
     (_packet({"command": "__init__", "param_list": []}), "Unknown command"),
     (_packet({"command": "MOVE", "param_list": [{"obj_type": "JOINTS", "joint_0": "a"}]}), "6 finite"),
-    (_packet({"command": "SET_ARM_MAX_VELOCITY", "param_list": ["fast"]}), "could not convert"),
+    (_packet({"command": "SET_ARM_MAX_VELOCITY", "param_list": ["fast"]}), "must be a whole number 1..200"),
+    (_packet({"command": "SET_ARM_MAX_VELOCITY", "param_list": [1e-9]}), "must be a whole number 1..200"),
+    (_packet({"command": "MOVE_JOINTS", "param_list": [[[[[[0]]]]]] * 6}), "joint targets must be 6 finite"),
+    (b"\x10\x27" + b"[" * 9999 + b"]", "nested too deeply"),
     (_packet({"command": "EMULATOR_STALL", "param_list": [-3]}), "between 0 and 600"),
 ])
 def test_malformed_requests_get_a_ko_and_the_server_goes_on(emulator, data, says):
@@ -84,6 +87,33 @@ def test_an_idle_client_blocks_nobody(emulator):
         _pyniryo_still_works(emulator)  # served while the idle client holds its connection
     finally:
         idle.close()
+
+
+def test_hundreds_of_idle_connections_never_stop_the_server(emulator, monkeypatch):
+    """Issue 35, item 13: ~900 idle connections held open killed the accept thread ("can't start new thread") for
+    good. At most MAX_CLIENTS are served at once, the longest idle ones make room, and a thread that cannot start
+    costs only its own connection."""
+    from bridge.emulator_ned2 import MAX_CLIENTS
+
+    idle = [socket.create_connection(("127.0.0.1", emulator.port), timeout=5) for _ in range(3 * MAX_CLIENTS)]
+    try:
+        _pyniryo_still_works(emulator)
+        assert len(emulator._clients) <= MAX_CLIENTS
+        spawn, failures = emulator._spawn, []
+
+        def no_thread(*args):
+            failures.append(args)
+            raise RuntimeError("can't start new thread")
+
+        monkeypatch.setattr(emulator, "_spawn", no_thread)
+        socket.create_connection(("127.0.0.1", emulator.port), timeout=5).close()
+        time.sleep(0.5)
+        monkeypatch.setattr(emulator, "_spawn", spawn)
+        assert failures and emulator._threads[0].is_alive()  # the accept thread lives on
+        _pyniryo_still_works(emulator)
+    finally:
+        for s in idle:
+            s.close()
 
 
 def test_a_request_split_across_slow_reads_is_answered(emulator):

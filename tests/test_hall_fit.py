@@ -177,23 +177,45 @@ def test_fits_the_data_cannot_support_are_refused_or_warned(bench, tmp_path):
         write_calibration(tmp_path / "neg.toml", nominal, negative)
 
 
-def test_copies_of_one_pose_write_no_sensor_calibration(twin, tmp_path):
-    """Copies of one pose (the adversarial run had 74; 12 here) hold 3 numbers for 10 parameters: the sensor model
-    refuses instead of writing a 9 mm sensor shift with an uncertainty of 0.00 mm; the bench model fits what they
-    identify (the offsets)."""
+def test_copies_of_one_pose_or_two_poses_write_no_calibration(twin, tmp_path):
+    """Copies of one pose (the adversarial run had 74, and 20; 12 here), or two poses, hold too little to calibrate
+    anything: both models refuse in one line and no file is written (issue 35, item 14)."""
     from calibration.errors import DataError
     from magtwin.jobs.calibration_jobs import calibrate_fit
 
     q = np.array([0.1, 0.3, -0.6, 0.2, -0.9, 0.4])
-    B = np.repeat(twin.state(q).B_sensor[None] * 1e3, 12, axis=0)  # exact readings, as only a simulation gives
-    data = tmp_path / "copies.csv"
+    for poses, says in (([q] * 12, "1 distinct pose"), ([q, q + 0.05] * 10, "2 distinct pose")):
+        B = twin.states(np.array(poses)).B_sensor * 1e3  # exact readings, as only a simulation gives
+        data = tmp_path / "copies.csv"
+        data.write_text("q1,q2,q3,q4,q5,q6,bx_mT,by_mT,bz_mT\n" + "".join(
+            ",".join(map(str, [*p, *b])) + "\n" for p, b in zip(poses, B)))
+        for model in ("sensor", "bench"):
+            with pytest.raises(DataError, match=says):
+                calibrate_fit(twin.setup, data, out=tmp_path / f"{model}.toml", model=model)
+            assert not (tmp_path / f"{model}.toml").exists()
+
+
+def test_random_readings_are_refused_within_seconds_and_a_perfect_bench_is_said(twin, tmp_path, rng):
+    """Random numbers in a Hall CSV ran the whole-bench fit past 200 s; the sensor model's quick fit finds that no
+    pose of this setup explains them. Readings of the twin itself (``run --robot sim``) calibrate nothing: said."""
+    import time
+
+    from calibration.errors import DataError
+    from magtwin.jobs.calibration_jobs import calibrate_fit
+
+    Q = rng.uniform(-0.8, 0.8, (40, 6)) * [1, 0.5, 0.5, 1, 1, 1] + [0, 0.2, -0.5, 0, 0, 0]
+    data = tmp_path / "random.csv"
     data.write_text("q1,q2,q3,q4,q5,q6,bx_mT,by_mT,bz_mT\n" + "".join(
-        ",".join(map(str, [*q, *b])) + "\n" for b in B))
-    with pytest.raises(DataError, match="1 distinct pose"):
-        calibrate_fit(twin.setup, data, out=tmp_path / "sensor.toml", model="sensor")
-    assert not (tmp_path / "sensor.toml").exists()
-    bench = calibrate_fit(twin.setup, data, out=tmp_path / "bench.toml").summary
-    assert set(bench["identified"]) <= {"offset_x_T", "offset_y_T", "offset_z_T"}
+        ",".join(map(str, [*q, *rng.normal(0, 5, 3)])) + "\n" for q in Q))
+    t0 = time.monotonic()
+    with pytest.raises(DataError, match="do not follow this setup's field"):
+        calibrate_fit(twin.setup, data, out=tmp_path / "cal.toml")
+    assert time.monotonic() - t0 < 30 and not (tmp_path / "cal.toml").exists()
+    exact = twin.states(Q).B_sensor * 1e3 + rng.normal(0, 0.03, (len(Q), 3))
+    data.write_text("q1,q2,q3,q4,q5,q6,bx_mT,by_mT,bz_mT\n" + "".join(
+        ",".join(map(str, [*q, *b])) + "\n" for q, b in zip(Q, exact)))
+    notes = calibrate_fit(twin.setup, data, out=tmp_path / "cal.toml", model="sensor").notes
+    assert any("no error to calibrate" in n for n in notes), notes
 
 
 @pytest.mark.parametrize("edit, says", [
@@ -209,3 +231,38 @@ def test_a_calibration_with_absurd_values_is_refused_in_one_line(bench, tmp_path
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(DataError, match=re.escape(says)):
         apply_calibration(nominal.setup, load_calibration(path))
+
+
+def test_with_a_gain_the_sensors_turn_stays_in_its_pose(bench, tmp_path):
+    """Issue 35, item 14: ``--model sensor --gain`` moved the sensor's 15 deg turn into the gain matrix. The gain is
+    the chip's symmetric part; the turn is the sensor's, and the written file loads."""
+    nominal, truth, Q, _ = bench
+    P = np.array([[1.02, 0.01, 0.0], [0.01, 0.98, 0.005], [0.0, 0.005, 1.01]])  # a chip's gains and cross-axis terms
+    b = truth.states(Q).B_sensor @ P.T
+    cal = fit_hall(nominal, Q, b, with_gain=True)
+    assert np.degrees(cal.values["rot_y_rad"]) == pytest.approx(15, abs=0.1)
+    common = np.cbrt(np.linalg.det(cal.gain) / np.linalg.det(P))  # a common gain is the polarization scale's
+    np.testing.assert_allclose(cal.gain / common, P, atol=2e-3)
+    load_calibration(write_calibration(tmp_path / "cal.toml", nominal, cal, source="synthetic"))
+
+
+@pytest.mark.parametrize("edit, says", [
+    ((r"\ngain = \[\[.*\]\]", "\ngain = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]"),
+     "turns the field by 90.0 deg"),
+    ((r"residual_rms_after_mT = [0-9.e-]+", "residual_rms_after_mT = inf"), "residual_rms_after_mT"),
+    ((r"n_points = \d+", "n_points = -5"), "n_points"),
+    ((r"(\[fit\.sigma\]\n\w+) = [0-9.e-]+", r"\1 = -0.001"), "a standard error is >= 0"),
+])
+def test_a_calibration_file_with_impossible_values_does_not_load(bench, tmp_path, edit, says):
+    import re
+
+    nominal, _, Q, b = bench
+    from calibration.bench_fit import fit_bench
+
+    path = write_calibration(tmp_path / "cal.toml", nominal, fit_bench(nominal, Q, b), source="synthetic")
+    text = path.read_text()
+    changed = re.sub(edit[0], edit[1], text, count=1)
+    assert changed != text
+    path.write_text(changed)
+    with pytest.raises(DataError, match=says):
+        load_calibration(path)

@@ -150,3 +150,55 @@ def test_the_session_log_is_a_run_log(magnet, tmp_path):
     assert len(rows) - 1 == len(_records(magnet, "waypoint"))
     first = json.loads((magnet.log.path).read_text().splitlines()[0])
     assert first["type"] == "start" and first["session"] == "vector_magnet"
+
+
+@pytest.mark.parametrize("kwargs, says", [
+    ({"robot": None}, r"robot=\.\.\.\) takes \"sim\""),
+    ({"scene": 123}, r"scene=\.\.\.\) takes a scene name"),
+    ({"hall": 5}, r"hall=\.\.\.\) takes None"),
+    ({"calibration": 3.0}, r"calibration=\.\.\.\) takes a path"),
+    ({"robot": "  "}, r"robot=\.\.\.\) takes"),
+])
+def test_arguments_of_the_wrong_kind_are_one_line(kwargs, says, tmp_path):
+    """Issue 35, item 16: ``VectorMagnet(robot=None)`` was an AttributeError, ``scene=123`` a TypeError."""
+    with pytest.raises(magtwin.ConfigError, match=says):
+        magtwin.VectorMagnet(**{"robot": "sim", "log_dir": tmp_path / "s", **kwargs})
+
+
+def test_get_field_and_set_nv_axis_refuse_nonsense_and_never_give_nan(magnet):
+    for samples in (-3, 0, 10**9, "8", 2.5, True):
+        with pytest.raises(magtwin.ConfigError, match=r"hall_samples\) takes a whole number of samples 1\.\.4096"):
+            magnet.get_field(samples)
+    reading = magnet.get_field(1)
+    assert np.all(np.isfinite(reading.B_predicted_T)) and np.all(np.isfinite(reading.B_measured_T))
+    axis = magnet.set_nv_axis([1e308, 1e308, 0])  # its norm overflows; the direction does not
+    np.testing.assert_allclose(axis, [2 ** -0.5, 2 ** -0.5, 0], atol=1e-12)
+    for bad in ([0, 0, 0], [1, "2", 3], [np.nan, 0, 1], [1e400, 0, 0], [1, 2]):
+        with pytest.raises(magtwin.ConfigError, match="the NV axis"):
+            magnet.set_nv_axis(bad)
+
+
+def test_close_while_another_thread_sets_a_field_stops_it_first(tmp_path):
+    """``close()`` during a ``set_field`` in another thread: that thread gets a stop, never 'I/O operation on
+    closed file', and the log ends with the stop before the close."""
+    from bridge.sim_robot import SimRobot
+    from twin import Setup
+
+    robot = SimRobot(Setup(scene="confocal"), time_scale=1.0)
+    m = magtwin.VectorMagnet(robot=robot, scene="confocal", log_dir=tmp_path / "s")
+    outcome = {}
+
+    def request():
+        try:
+            outcome["result"] = m.set_field(5e-3 * direction(np.radians(60), np.radians(10)))
+        except Exception as err:  # what the caller sees
+            outcome["error"] = err
+
+    worker = threading.Thread(target=request)
+    worker.start()
+    time.sleep(0.4)
+    m.close()
+    worker.join(30)
+    assert isinstance(outcome.get("error"), magtwin.MagtwinError) and "stop" in str(outcome["error"])
+    kinds = [r["type"] for r in read_records(tmp_path / "s" / "run.jsonl")]
+    assert kinds[-2:] == ["stop", "close"]

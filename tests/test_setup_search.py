@@ -219,8 +219,40 @@ def test_place_refuses_bad_input_in_one_line(monkeypatch):
         with pytest.raises(ConfigError, match=says):
             place(Setup(scene="free"), **{**SMALL, **kwargs})
     monkeypatch.setattr(twin.placement.task_pool, "DASK_CONNECT_TIMEOUT_S", 1)
-    with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
+    with pytest.raises(ConfigError, match="is not a Dask scheduler that answers"):
         place(Setup(scene="free"), dask="tcp://127.0.0.1:9", **SMALL)
+
+
+def test_a_peer_that_is_no_dask_scheduler_is_one_line(monkeypatch):
+    """Issue 35, item 16: something else listening at --dask (here bytes Dask reads as frame lengths) ended in a
+    MemoryError and a traceback; it is named in one line before any Client exists."""
+    import socket
+    import threading
+
+    import twin.placement.task_pool
+
+    monkeypatch.setattr(twin.placement.task_pool, "DASK_CONNECT_TIMEOUT_S", 2)
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+
+    def babble():
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            with conn:
+                try:
+                    conn.sendall(b"\xff" * 64 + b"HTTP/1.1 200 OK\r\n\r\n" * 50)
+                except OSError:
+                    pass
+
+    threading.Thread(target=babble, daemon=True).start()
+    try:
+        with pytest.raises(ConfigError, match=f"tcp://127.0.0.1:{port} is not a Dask scheduler"):
+            place(Setup(scene="free"), dask=f"tcp://127.0.0.1:{port}", **SMALL)
+    finally:
+        server.close()
 
 
 def test_pool_workers_exit_when_their_parent_is_killed(tmp_path):

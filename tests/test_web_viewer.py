@@ -125,3 +125,22 @@ def test_the_emulator_prints_its_viewers_url_and_serves_the_page(tmp_path):
         if emu.poll() is None:
             emu.kill()
             emu.wait()
+
+
+@pytest.mark.slow
+def test_the_emulator_with_a_viewer_ends_on_sigterm():
+    """Issue 35, item 13: a service manager's SIGTERM ends the emulator and its viewer (it used to keep serving
+    until killed)."""
+    ports = [_free_port() for _ in range(3)]
+    emu = subprocess.Popen([*MAGTWIN, "emulate", "ned2", "--port", str(ports[0]), "--state-port", str(ports[1]),
+                            "--rosbridge-port", "0", "--time-scale", "0", "--rerun", f"web=127.0.0.1:{ports[2]}"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "web viewer" in emu.stdout.readline() and "Ned2 emulator" in emu.stdout.readline()
+        emu.send_signal(signal.SIGTERM)
+        assert emu.wait(30) == 0, emu.stderr.read()
+        assert not _listening_addresses(ports[2])  # the viewer's server went with it
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+            emu.wait()

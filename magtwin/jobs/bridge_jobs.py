@@ -25,18 +25,19 @@ from twin.model.web_viewer import is_web_target, parse_web_target
 from twin.planning.plans import Plan
 
 
-def wait_for_stop(message: str) -> None:
+def wait_for_stop(message: str) -> int:
     """Print ``message`` and block until Ctrl-C or SIGTERM (SIGINT is handled here, so an emulator started
-    from a script in the background, where SIGINT arrives ignored, still stops on it)."""
-    stop = threading.Event()
+    from a script in the background, where SIGINT arrives ignored, still stops on it); the signal that came."""
+    stop, came = threading.Event(), {"signal": signal.SIGINT}
     for sig in (signal.SIGTERM, signal.SIGINT):  # before the message: a signal sent on reading it is not lost
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, lambda number, _frame: (came.update(signal=number), stop.set()))
     print(message, flush=True)
     try:
         while not stop.wait(0.2):
             pass
     except KeyboardInterrupt:
         pass
+    return came["signal"]
 
 
 def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, time_scale=1.0,
@@ -70,14 +71,19 @@ def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, ti
             raise ConfigError(f"cannot serve rosbridge on 127.0.0.1:{rosbridge_port} ({err}): choose a free "
                               f"--rosbridge-port (0 for none)") from None
     watching = recorder.watch(twin, emu.sim.joints) if recorder else None
+    came = signal.SIGTERM  # an error ends the viewer as well
     try:
-        wait_for_stop(f"Ned2 emulator: pyniryo TCP on 127.0.0.1:{emu.port}, "
-                      + (f"rosbridge (pyniryo2) on 127.0.0.1:{rosbridge.port}, " if rosbridge else "")
-                      + f"joint state on 127.0.0.1:{emu.state_port} (Ctrl-C to stop)")
+        came = wait_for_stop(f"Ned2 emulator: pyniryo TCP on 127.0.0.1:{emu.port}, "
+                             + (f"rosbridge (pyniryo2) on 127.0.0.1:{rosbridge.port}, " if rosbridge else "")
+                             + f"joint state on 127.0.0.1:{emu.state_port} (Ctrl-C to stop)")
     finally:
         if watching:
             watching.set()
             recorder.close()
+        if came == signal.SIGTERM:  # a service manager's stop ends everything; Ctrl-C leaves the page to look at
+            from twin.model.web_viewer import stop_all
+
+            stop_all()
         if rosbridge:
             rosbridge.stop()
         emu.stop()

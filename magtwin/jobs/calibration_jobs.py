@@ -11,7 +11,7 @@ from calibration.budget import ScanPoses, error_budget, match_paper
 from calibration.budget_report import agrees, budget_figure, budget_report, budget_summary, budget_table
 from calibration.calfile import is_calibration_file, write_calibration
 from calibration.errors import DataError
-from calibration.hall_fit import fit_hall, read_hall_data
+from calibration.hall_fit import check_calibration_data, fit_hall, read_hall_data
 from calibration.nv import field_magnitude, polar_angle, simulate_spectrum, transition_frequencies
 from calibration.nv_fit import fit_nv_axis, read_nv_points
 from calibration.odmr_fit import fit_resonances, is_spectrum_csv, read_spectrum
@@ -105,6 +105,7 @@ def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=Non
     twin = Twin(setup)
     Q, b = read_hall_data(data)
     twin.validate_joints(Q)
+    quick = check_calibration_data(twin, Q, b)
     if model == "sensor":
         cal = fit_hall(twin, Q, b, with_gain=with_gain)
         distinct = len(np.unique(np.round(Q, 6), axis=0))
@@ -122,7 +123,18 @@ def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=Non
               "warnings": cal.warnings, "calibration_file": str(path)}
     if model != "sensor":
         report |= bench_fit_report(cal)
-    return JobResult(report, _fit_line(cal, report), Path(path), notes=list(cal.warnings))
+    return JobResult(report, _fit_line(cal, report), Path(path), notes=list(cal.warnings) + _perfect_bench(quick, noise))
+
+
+def _perfect_bench(quick, noise) -> list[str]:
+    """A note when the nominal twin already predicts the readings within their noise: the data came from a bench
+    with no error to find (``magtwin run --robot sim`` reads the twin itself), so the calibration changes nothing."""
+    scatter = (noise or NoiseModel()).hall_T
+    if quick.residual_rms_before_T > 2 * scatter:
+        return []
+    return [f"the nominal twin predicts these readings within their noise ({quick.residual_rms_before_T * 1e3:.3f} mT "
+            f"RMS): this bench has no error to calibrate (the simulated arm of magtwin run --robot sim reads the twin "
+            f"itself); calibrate on the real arm, or rehearse on a simulated bench with errors (magtwin rehearse)"]
 
 
 def bench_fit_report(cal) -> dict:

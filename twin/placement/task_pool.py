@@ -69,13 +69,44 @@ def check_dask_address(address: str) -> str:
     return address
 
 
+def _is_scheduler(address: str) -> str | None:
+    """Why ``address`` is not a Dask scheduler (None when it is): one connection, Dask's own handshake and an
+    ``identity`` request, within DASK_CONNECT_TIMEOUT_S. Whatever else listens there (a web server, a stray
+    service) is found here, before a Client that would read its bytes as frame lengths (a MemoryError) and
+    leave threads behind."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def ask():
+        comm = await connect(address, timeout=DASK_CONNECT_TIMEOUT_S)
+        try:
+            await comm.write({"op": "identity"})
+            return await asyncio.wait_for(comm.read(), DASK_CONNECT_TIMEOUT_S)
+        finally:
+            comm.abort()
+
+    try:
+        reply = asyncio.run(ask())
+    except Exception as err:  # noqa: BLE001 - any failure of a peer that is not a scheduler
+        return f"{type(err).__name__}"
+    if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
+        return f"it answered {str(reply)[:60]!r}"
+    return None
+
+
 def _client(address: str):
     try:
         from distributed import Client
     except ImportError:
         raise ConfigError("--dask needs the optional extra: pip install 'magtwin[dask]'") from None
+    check_dask_address(address)
+    why = _is_scheduler(address)
+    if why:
+        raise ConfigError(f"--dask {address} is not a Dask scheduler that answers ({why}): start one (dask "
+                          f"scheduler) or give its address")
     try:
-        return Client(check_dask_address(address), timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
+        return Client(address, timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as err:
         raise ConfigError(f"cannot reach the Dask scheduler at {address} within {DASK_CONNECT_TIMEOUT_S} s "
                           f"({type(err).__name__})") from None
