@@ -180,6 +180,7 @@ def load_experiment(path: Path | str | None = None, scene: str | None = None, be
         exp = Experiment.model_validate(data)
     except ValidationError as err:
         raise ConfigError(format_validation_error(err, str(path))) from None
+    _check_kind_tables(path, exp.experiment.kind, data)
     try:
         scene_path(exp.experiment.scene)
     except AssetError as err:
@@ -187,6 +188,18 @@ def load_experiment(path: Path | str | None = None, scene: str | None = None, be
     tool = _beside(path, exp.tool.file, "tool.file")
     session = _beside(path, exp.session.file, "session.file")
     return exp.model_copy(update={"tool": ToolSection(file=tool), "session": SessionSection(file=session)})
+
+
+KIND_TABLES = {"track": "track", "sweep": "sweep", "session": "session"}  # the table only its own kind reads
+
+
+def _check_kind_tables(path: Path, kind: str, data: dict) -> None:
+    """ConfigError when the file has a table that only another kind of experiment reads (a [track] table in a
+    session experiment would be silently ignored)."""
+    foreign = [t for k, t in KIND_TABLES.items() if k != kind and t in data]
+    if foreign:
+        raise ConfigError(f"{path}: experiment.kind = {kind!r}, but the file has a [{foreign[0]}] table, which only "
+                          f"kind = {foreign[0]!r} reads: remove it, or change the kind")
 
 
 def _beside(path: Path, name: str, key: str) -> str:

@@ -81,3 +81,18 @@ def test_nonsense_actions_and_time_limits_are_refused_and_big_ones_clipped():
     env.step(np.full(6, 1e9))  # clipped to the joint ranges, as the spec bounds them
     spec = env.action_spec()
     np.testing.assert_allclose(env.physics.data.ctrl[:6], spec.maximum)
+
+
+def test_nonsense_targets_rates_and_episode_lengths_are_refused():
+    """Issue 35, item 17: a 1 T or NaN target, a target beyond the magnet, a turn of 1e6 deg/s and a year-long
+    episode were taken."""
+    from twin.core.errors import ConfigError
+
+    for kwargs, says in ((dict(target_T=[1.0, 0, 0]), "beyond what this magnet makes"),
+                         (dict(target_T=[np.nan, 0, 0]), "target_T is three finite numbers"),
+                         (dict(target_T=[0, 0, 0]), "0 < \\|B\\|"), (dict(target_T="5"), "target_T is three"),
+                         (dict(field_T=2.0), "field_T is the target's"), (dict(time_limit_s=3.2e7), "time_limit_s")):
+        with pytest.raises(ConfigError, match=says):
+            magtwin.env.load("free", "align", seed=1, **kwargs).reset()
+    with pytest.raises(ConfigError, match="rate_deg_s"):
+        magtwin.env.load("free", "track", rate_deg_s=1e6)

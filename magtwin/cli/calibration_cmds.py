@@ -167,6 +167,8 @@ def source_values(items: list[str]) -> dict[str, float]:
         name, _, value = item.partition("=")
         if name not in SOURCE_NAMES:
             raise ConfigError(f"--set {item!r}: unknown error source {name!r}; known: {', '.join(SOURCE_NAMES)}")
+        if name in out:
+            raise ConfigError(f"--set gives {name} twice ({name}={out[name]:g} and {item!r}): give each source once")
         try:
             out[name] = float(value)
         except ValueError:

@@ -21,6 +21,7 @@ Examples
 from __future__ import annotations
 
 CONTROL_TIMESTEP_S = 0.04
+MAX_TIME_LIMIT_S = 3600.0  # an episode of an hour is 90 000 steps; more is a typo
 TASKS = ("align", "track")
 
 
@@ -36,8 +37,8 @@ def load(scene: str = "confocal", task: str = "align", *, setup=None, time_limit
     if task not in TASKS:
         raise ConfigError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
     if isinstance(time_limit_s, bool) or not isinstance(time_limit_s, (int, float)) or not (
-            0 < time_limit_s < float("inf")):
-        raise ConfigError(f"time_limit_s must be a finite number of seconds > 0, got {time_limit_s!r}")
+            0 < time_limit_s <= MAX_TIME_LIMIT_S):
+        raise ConfigError(f"time_limit_s must be a number of seconds in (0, {MAX_TIME_LIMIT_S:g}], got {time_limit_s!r}")
     physics = TwinPhysics(setup or Setup(scene=scene))
     if task == "align":
         from magtwin.env.align import Align as Task

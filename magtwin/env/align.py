@@ -19,13 +19,28 @@ with warnings.catch_warnings():  # dm_control's suite imports a renderer and war
     from dm_control.suite import base
 
 FIELD_T = 5e-3
+MAX_FIELD_T = 1.6  # above any permanent magnet's remanence: a typo, not a target
+
+
+def _field(target_T) -> np.ndarray:
+    """A target field: three finite numbers in tesla, not all zero."""
+    try:
+        B = np.asarray(target_T, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError(f"target_T is three numbers in tesla, got {target_T!r:.80}") from None
+    if B.shape != (3,) or not np.all(np.isfinite(B)) or not 0 < np.linalg.norm(B) < MAX_FIELD_T:
+        raise ConfigError(f"target_T is three finite numbers in tesla with 0 < |B| < {MAX_FIELD_T:g} T, got "
+                          f"{B.tolist()!r:.80}")
+    return B
 
 
 class Align(base.Task):
     def __init__(self, target_T=None, field_T: float = FIELD_T, random=None):
         super().__init__(random=random)
-        self.fixed_target = None if target_T is None else np.asarray(target_T, float)
-        self.field_T = field_T
+        self.fixed_target = None if target_T is None else _field(target_T)
+        if isinstance(field_T, bool) or not isinstance(field_T, (int, float)) or not 0 < field_T < MAX_FIELD_T:
+            raise ConfigError(f"field_T is the target's |B| in tesla, 0 < field_T < {MAX_FIELD_T:g}, got {field_T!r}")
+        self.field_T = float(field_T)
         self.target = np.zeros(3)
 
     def action_spec(self, physics):
@@ -43,8 +58,20 @@ class Align(base.Task):
         super().before_step(np.clip(a, physics.lower, physics.upper), physics)
 
     def initialize_episode(self, physics) -> None:
+        self._check_reachable(physics)
         self.target = self.fixed_target if self.fixed_target is not None else self.draw_target(physics)
         super().initialize_episode(physics)
+
+    def _check_reachable(self, physics) -> None:
+        """ConfigError when the episode's |B| is beyond what this magnet makes at the sensor (an episode nobody
+        could solve teaches nothing)."""
+        from twin.design import FieldDesigner
+
+        lo, hi = FieldDesigner(physics.twin).limits.field_range_T(physics.twin.field)
+        magnitude = float(np.linalg.norm(self.fixed_target)) if self.fixed_target is not None else self.field_T
+        if not lo <= magnitude <= hi:
+            raise ConfigError(f"a target of {magnitude * 1e3:.4g} mT is beyond what this magnet makes at the sensor "
+                              f"({lo * 1e3:.3g}-{hi * 1e3:.3g} mT)")
 
     def draw_target(self, physics) -> np.ndarray:
         """A random field of the octant (alpha_y, alpha_z in [0, 90] deg) that a free pose makes."""

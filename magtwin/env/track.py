@@ -7,11 +7,14 @@ from __future__ import annotations
 import numpy as np
 
 from magtwin.env.align import Align
+from twin.core.errors import ConfigError
 
 
 class Track(Align):
     def __init__(self, rate_deg_s: float = 2.0, **kwargs):
         super().__init__(**kwargs)
+        if isinstance(rate_deg_s, bool) or not isinstance(rate_deg_s, (int, float)) or not 0 <= rate_deg_s <= 90:
+            raise ConfigError(f"rate_deg_s is the target's turn rate, 0..90 deg/s, got {rate_deg_s!r}")
         self.rate = np.radians(rate_deg_s)
         self.axis = np.array([0.0, 0.0, 1.0])
 

@@ -207,10 +207,13 @@ def teach(setup, *, robot="127.0.0.1:40001", client="pyniryo", hall="sim", out, 
         session = TeachSession(twin, robot_link, connect_hall(hall, twin, robot_link))
         session.start()
         print("learning mode on: guide the arm by hand. Enter = record this pose, q + Enter = finish.", flush=True)
-        for line in (lines if lines is not None else sys.stdin):
-            if line.strip().lower() == "q":
+        for command in teach_commands(lines if lines is not None else sys.stdin.buffer):
+            if command == "q":
                 break
-            _record_one(session, twin, recorder)
+            if command == "":
+                _record_one(session, twin, recorder)
+            else:
+                print(command, flush=True)
         if not session.records:
             session.stop()
             raise ConfigError("no pose was recorded (press Enter at each pose, q to finish): nothing written")
@@ -223,6 +226,27 @@ def teach(setup, *, robot="127.0.0.1:40001", client="pyniryo", hall="sim", out, 
     n = len(session.records)
     return JobResult({"n_poses": n, "plan": str(Path(out) / "plan.json"), "data": str(Path(out) / "teach.csv")},
                      f"{n} poses: plan {Path(out) / 'plan.json'}, data {Path(out) / 'teach.csv'}")
+
+
+MAX_TEACH_LINE = 200  # bytes of one typed command
+
+
+def teach_commands(stream):
+    """What a person types at ``teach``, line by line: "" (Enter: record), "q" (finish), or a one-line note for
+    anything else, which records nothing. Input that is not text (binary data piped in, a line of kilobytes)
+    ends the session as q does, with a note: nothing of it is taken for a command."""
+    for raw in stream:
+        data = raw.encode() if isinstance(raw, str) else bytes(raw)
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            text = None
+        if text is None or len(data) > MAX_TEACH_LINE or not text.rstrip("\r\n").isprintable():
+            yield "standard input is not typed text (binary data?): finishing with the poses recorded so far"
+            yield "q"
+            return
+        text = text.strip()
+        yield text.lower() if text.lower() in ("", "q") else f"{text!r:.40} is not a command: Enter records, q finishes"
 
 
 def _record_one(session, twin, recorder) -> None:

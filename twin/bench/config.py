@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, StrictInt, ValidationError
 
 from twin.bench.magnet import GRADES_T, HolderSpec, MagnetSpec, ToolSpec
 from twin.core.assets import asset
@@ -32,7 +32,7 @@ class MagnetFile(_Strict):
     polarization_T: float | None = None
     hole: Literal["none", "radial", "axial"] = "radial"
     hole_diameter_mm: float = 4.5
-    count: int = 1
+    count: StrictInt = 1  # a boolean is no count
     polarity: Literal["toward", "away"] = "toward"
 
 
@@ -82,6 +82,9 @@ def _shape_keys(m: MagnetFile) -> dict:
 def tool_from_file_model(f: ToolFile) -> ToolSpec:
     m = f.magnet
     common = _shape_keys(m)
+    if m.polarization_T is not None and "grade" in m.model_fields_set and m.grade is not None:
+        raise MagnetSpecError(f"magnet has both grade = {m.grade!r} and polarization_T = {m.polarization_T}: give one "
+                              f"(the grade's polarization, or a measured one)")
     if m.polarization_T is not None:
         if not math.isfinite(m.polarization_T):
             raise MagnetSpecError(f"magnet polarization_T must be finite, got {m.polarization_T}")

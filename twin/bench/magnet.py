@@ -59,15 +59,19 @@ def radial_hole_volume(hole_radius: float, magnet_radius: float) -> float:
 
 
 MAX_SIZE_M = 0.5  # no part of a tool the Ned2 can carry is larger
+MIN_SIZE_M = 0.2e-3  # no magnet or holder part is smaller (the smallest NdFeB discs sold are 1 mm)
 
 
 def _require_positive(part: str, name: str, value: float) -> None:
     """MagnetSpecError unless value > 0 (and, for a length, at most MAX_SIZE_M); lengths are named and shown in mm,
     the unit of the tool files."""
-    if isinstance(value, (int, float)) and math.isfinite(value) and value > 0:
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0:
         if name.endswith("_m") and value > MAX_SIZE_M:
             raise MagnetSpecError(f"{part} {name[:-2].replace('_', ' ')} of {value * 1e3:g} mm is larger than any "
                                   f"tool the Ned2 can carry (at most {MAX_SIZE_M * 1e3:g} mm)")
+        if name.endswith("_m") and value < MIN_SIZE_M:
+            raise MagnetSpecError(f"{part} {name[:-2].replace('_', ' ')} of {value * 1e3:g} mm is smaller than any "
+                                  f"magnet or holder part (at least {MIN_SIZE_M * 1e3:g} mm): is it in mm?")
         if name == "density_kg_m3" and value > 25_000:
             raise MagnetSpecError(f"{part} density {value:g} kg/m^3 is denser than any material (at most 25000)")
         return
@@ -319,7 +323,7 @@ class ToolSpec:
     seat: MagnetSeat = field(default_factory=MagnetSeat)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.count, int) and self.count >= 1):
+        if not (isinstance(self.count, int) and not isinstance(self.count, bool) and self.count >= 1):
             raise MagnetSpecError(f"magnet count must be a whole number >= 1, got {self.count!r}")
         if self.polarity not in ("toward", "away"):
             raise MagnetSpecError(f"polarity must be 'toward' or 'away' (north face toward or away from the "

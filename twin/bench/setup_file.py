@@ -151,6 +151,9 @@ def build_setup(o: SetupOptions) -> tuple[Setup, str | None]:
 
 
 def _tool(f: SetupFile, o: SetupOptions, folder):
+    if f.tool.file and (f.magnet is not None or f.holder is not None):
+        raise ConfigError(f"setup file {o.setup_file} gives both [tool] file and a [magnet] or [holder] table: "
+                          f"describe the tool one way (the file, or the tables)")
     overrides = {"magnet": {k: v for k, v in o.magnet.items()}}
     if o.magnet.get("polarization_T") is not None and o.magnet.get("grade") is None:
         overrides["magnet"]["grade"] = None  # a polarization given alone replaces the file's grade

@@ -41,4 +41,7 @@ def read_magnet_targets(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
     far = np.flatnonzero(np.abs(centres).max(axis=1) > 5.0)
     if len(far):
         raise ConfigError(f"{path}: row {far[0] + 2}: the centre is more than 5 m from the origin (units are mm)")
+    if np.all(np.abs(centres) < 1e-3):  # every centre within 1 mm of the base: metres typed where mm belong
+        raise ConfigError(f"{path}: every centre is within 1 mm of the robot base ({np.abs(centres).max() * 1e3:.3g} mm "
+                          f"at most): the columns x_mm, y_mm, z_mm are millimetres (metres written?)")
     return centres, axes / norm[:, None]

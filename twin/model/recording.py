@@ -46,6 +46,7 @@ def check_recording_target(target: str | Path) -> str:
     or can be made and is writable; ``spawn``; ``connect`` or ``connect=ADDR`` with an address; ``web[=[HOST:]PORT]``
     with a port free on that address."""
     import os
+    import tempfile
 
     from twin.core.errors import ConfigError
 
@@ -67,6 +68,12 @@ def check_recording_target(target: str | Path) -> str:
     existing = next(a for a in (path.parent, *path.parent.parents) if a.exists())
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ConfigError(f"--rerun {target}: no permission to write in {existing}")
+    try:  # a real write: permissions say nothing of a read-only or virtual file system (/proc)
+        fd, probe = tempfile.mkstemp(dir=existing, prefix=".magtwin-probe.", suffix=".rrd")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ConfigError(f"--rerun {target}: nothing can be written in {existing} ({err.strerror or err})") from None
     return target
 
 

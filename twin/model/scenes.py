@@ -113,6 +113,7 @@ def comment_text(text: str, limit: int = 200) -> str:
 # --- import of the user's own CAD ---------------------------------------------------------------------------
 
 UNITS = {"mm": 1e-3, "m": 1.0}
+MAX_IMPORT_EXTENT_M = 4.0  # an imported setup larger than this is in the wrong unit
 # what trimesh reads (STEP/STP through cascadio, which converts to metres: a STEP file's declared unit is honoured)
 MESH_FORMATS = (".stl", ".obj", ".ply", ".glb", ".gltf", ".3mf", ".step", ".stp")
 
@@ -212,9 +213,10 @@ def import_scene(mesh_path: Path | str, name: str, units: str, pose_xyz_rpy, sam
         notes.append(f"{mesh_path.name} is not watertight: the decomposition may fill or miss thin parts")
     mesh_scale = 1.0 if mesh_path.suffix.lower() in (".step", ".stp") else scale  # STEP arrives in metres
     extent = float(np.max(mesh.extents)) * mesh_scale
-    if extent > 5.0:
-        notes.append(f"{mesh_path.name} is {extent:.1f} m across in {units}: is it in mm?")
-    elif extent < 0.01:
+    if extent > MAX_IMPORT_EXTENT_M:
+        raise SceneError(f"{mesh_path.name} is {extent:.1f} m across in {units}: not a lab setup within the Ned2's "
+                         f"reach (at most {MAX_IMPORT_EXTENT_M:g} m); is it in mm (--units mm)?")
+    if extent < 0.01:
         notes.append(f"{mesh_path.name} is {extent * 1e3:.2f} mm across in {units}: is it in m?")
     for note in notes:
         warnings.warn(note, stacklevel=2)

@@ -40,7 +40,13 @@ def read_catalogue(path: Path | str) -> list[MagnetChoice]:
         raise ConfigError(f"{path}: a catalogue needs at least one [[magnet]] table")
     if len(entries) > MAX_ENTRIES:
         raise ConfigError(f"{path}: {len(entries)} magnets; a catalogue holds at most {MAX_ENTRIES}")
-    return [_entry(path, k, dict(e), holder) for k, e in enumerate(entries)]
+    choices = [_entry(path, k, dict(e), holder) for k, e in enumerate(entries)]
+    seen: set[str] = set()
+    for k, c in enumerate(choices):
+        if c.name in seen:  # the search reports setups by magnet name: two of one name would be told apart by nothing
+            raise ConfigError(f"{path}: magnet #{k + 1} is named {c.name!r} like an earlier one: names must differ")
+        seen.add(c.name)
+    return choices
 
 
 def _entry(path, k: int, entry: dict, holder) -> MagnetChoice:
