@@ -16,7 +16,7 @@ class Terminal(io.StringIO):
 @pytest.fixture
 def quiet_restored():
     yield
-    Progress.quiet = False
+    Progress.quiet = Progress.silent = False
 
 
 def test_a_terminal_gets_a_bar_with_count_and_time_left(quiet_restored):
@@ -53,3 +53,49 @@ def test_the_long_commands_report_their_stages(tmp_path, quiet_restored):
         assert main(["design", "--field-mT", "5", "--step-deg", "45", "--workers", "1"]) == 0
         assert main(["scan", "--step-deg", "45", "--workers", "1", "--quiet"]) == 0
     assert "design: targets" in err.getvalue() and "scan: targets" in err.getvalue()
+
+
+def test_a_stage_without_a_count_shows_its_seconds(quiet_restored):
+    from magtwin.progress import working
+
+    out = Terminal()
+    import magtwin.progress as progress
+
+    original = progress.Progress.__init__
+
+    def on_terminal(self, stage, total=1, stream=None):
+        original(self, stage, total, stream=out)
+
+    progress.Progress.__init__ = on_terminal
+    try:
+        with working("calibrate fit: whole bench", refresh_s=0.05):
+            time.sleep(1.3)
+    finally:
+        progress.Progress.__init__ = original
+    text = out.getvalue()
+    assert "calibrate fit: whole bench" in text and "1s" in text and "done in 1." in text
+
+
+@pytest.mark.parametrize("argv, stage", [
+    (["collisions", "--step-deg", "45"], "collisions: targets"),
+    (["ramp", "--steps", "3"], "ramp: steps"),
+    (["run", "PLAN", "--robot", "sim", "--out", "RUN"], "run: waypoints"),
+])
+def test_the_commands_that_take_seconds_report_a_stage_and_json_is_left_alone(tmp_path, plan3, quiet_restored,
+                                                                              argv, stage):
+    """Issue 35, item 2: ``scene build``, ``run``, ``collisions``, ``ramp``, ``workspace`` said nothing while they
+    worked. Each names its stage (a bar with count, rate and time left on a terminal); with --json nothing but the
+    JSON is written."""
+    import contextlib
+
+    from magtwin.cli import main
+
+    argv = [a.replace("PLAN", str(plan3.save(tmp_path / "plan.json"))).replace("RUN", str(tmp_path / "run"))
+            for a in argv]
+    for extra, says in (([], True), (["--json"], False)):
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            assert main([*argv, *extra]) == 0
+        assert (stage in err.getvalue()) is says, err.getvalue()
+        if "--out" in argv:
+            argv[argv.index("--out") + 1] += "_json"

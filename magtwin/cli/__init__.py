@@ -40,6 +40,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from magtwin.progress import Progress
 
     Progress.quiet = bool(getattr(args, "quiet", False))
+    Progress.silent = bool(getattr(args, "json", False))  # nothing beside the JSON but one-line errors
     from twin.model import web_viewer
 
     web_viewer.send_announcements_to(sys.stderr if getattr(args, "json", False) else None)  # stdout: the JSON

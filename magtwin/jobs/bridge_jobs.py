@@ -132,7 +132,13 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
     prepared = _prepared(plan, twin, Path(out), resume, speed, gate)  # refused before anything connects or moves
     recorder = _recorder(rerun, twin)  # a viewer that cannot start is refused before anything connects
     robot_link = connect_robot(robot, client, twin.setup)
-    on_waypoint = (lambda record, total: recorder.log_waypoint(twin, record, total)) if recorder else None
+    bar = Progress("run: waypoints", plan.n_targets)
+
+    def on_waypoint(record, total):
+        if recorder:
+            recorder.log_waypoint(twin, record, total)
+        bar(record["index"], total - 1)
+
     try:
         sensor = connect_hall(hall, twin, robot_link)
         if refine and sensor is None:
@@ -140,6 +146,7 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
         result = execute_plan(plan, twin, robot_link, sensor, out, resume=resume, speed=speed, gate=gate,
                               on_waypoint=on_waypoint, tolerances=Tolerances(refine=refine, motion=motion), prepared=prepared)
     finally:
+        bar.done()
         robot_link.close()
         if recorder:
             recorder.close()

@@ -18,7 +18,7 @@ from calibration.odmr_fit import fit_resonances, is_spectrum_csv, read_spectrum
 from calibration.optimal_trajectory import design_trajectory
 from magtwin.jobs import JobResult
 from magtwin.jobs.twin_jobs import _grid, _twin
-from magtwin.progress import Progress
+from magtwin.progress import Progress, working
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, check_replaceable, write_csv, write_json
 from twin.model.twin import Twin
@@ -115,7 +115,8 @@ def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=Non
                             f"written; add poses that turn the magnet (magtwin calibrate plan), or use --model bench, "
                             f"which fits only what the data identify")
     else:
-        cal = fit_bench(twin, Q, b, noise=noise or NoiseModel())
+        with working("calibrate fit: whole bench"):
+            cal = fit_bench(twin, Q, b, noise=noise or NoiseModel())
     path = write_calibration(out, twin, cal, source=str(data))
     report = {"model": model, "values": cal.values, "sigmas": cal.sigmas, "condition_number": cal.condition_number,
               "residual_rms_before_mT": cal.residual_rms_before_T * 1e3,
@@ -217,11 +218,16 @@ def budget(setup, *, field_T=5e-3, step_deg=10.0, runs=30, seed=0, hall_samples=
                               workers=workers, progress=tick)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    if tick:
+        tick.done(f"{runs} benches of every source")
     summary = budget_summary(result) | {"scene": setup.scene, "field_mT": field_T * 1e3, "step_deg": step_deg}
     match = None
     if not agrees(summary):
-        match = match_paper(twin, poses, result, workers=workers, progress=_progress("budget: matching", progress))
+        tick = _progress("budget: matching the paper", progress)
+        match = match_paper(twin, poses, result, workers=workers, progress=tick)
         summary["paper"]["to_match"] = match
+        if tick:
+            tick.done()
     if folder:
         with folder as tmp:
             write_json(tmp / "budget.json", summary)

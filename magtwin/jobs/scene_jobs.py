@@ -24,8 +24,15 @@ from twin.model.scene_file import (
 
 
 def scene_build(scene_file, *, out, views: bool = True) -> JobResult:
-    """Build a scene file into ``out/scene.xml`` (with ``scene.json``, ``scene.rrd`` and ``views/*.png``)."""
-    build = build_scene(scene_file, out, views=views)
+    """Build a scene file into ``out/scene.xml`` (with ``scene.json``, ``scene.rrd`` and ``views/*.png``): a bar
+    over the parts while they are decomposed (or read from the cache)."""
+    from magtwin.progress import Progress
+
+    bar = Progress("scene build: parts", len(read_scene_file(scene_file).parts))
+    try:
+        build = build_scene(scene_file, out, views=views, progress=bar)
+    finally:
+        bar.done()
     report = build.report()
     cached = len(report["from_cache"])
     line = (f"scene {build.scene.name!r}: {report['n_parts']} parts, {report['n_convex_parts']} convex parts "

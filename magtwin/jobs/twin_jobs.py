@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from magtwin.jobs import JobResult
+from magtwin.progress import working
 from twin.bench.targets_file import read_magnet_targets
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, atomic_write_text, check_replaceable, write_csv, write_json
@@ -231,7 +232,8 @@ def ramp(setup, *, alpha_y_deg=0.0, alpha_z_deg=0.0, b_min_T=0.0, b_max_T=10e-3,
     if len(targets) == 0:
         raise ConfigError(f"no ramp step is above the weakest field the magnet makes within reach "
                           f"({floor_T * 1e3:.3f} mT): raise --b-max-mT")
-    steps_ = run_ramp(twin, direction(ay, az), targets, lattice_m=lattice_m)
+    with working("ramp: steps"):
+        steps_ = run_ramp(twin, direction(ay, az), targets, lattice_m=lattice_m)
     summary = ramp_summary(steps_)
     if folder:
         with folder as tmp:
@@ -258,9 +260,10 @@ def workspace(setup, *, field_T=None, distance_m=None, voxel_m=0.05, samples=100
             raise ConfigError(f"{name} must be between {lo * scale:g} and {hi * scale:g}, got {value * scale:g}")
     folder = OutputFolder(out, "workspace") if out else None
     twin = _twin(setup)
-    summary, volume, dex = workspace_summary(twin, field_T=field_T, distance_m=distance_m, voxel_m=voxel_m,
-                                             n_samples=samples, slice_z_m=slice_z_m, spacing_m=spacing_m,
-                                             n_directions=directions, seed=seed, workers=workers)
+    with working("workspace: sampling"):
+        summary, volume, dex = workspace_summary(twin, field_T=field_T, distance_m=distance_m, voxel_m=voxel_m,
+                                                 n_samples=samples, slice_z_m=slice_z_m, spacing_m=spacing_m,
+                                                 n_directions=directions, seed=seed, workers=workers)
     if folder:
         with folder as tmp:
             workspace_figure(volume, dex, twin.sensor_pos, tmp / "workspace.png")
@@ -291,7 +294,9 @@ def collisions(setup, *, field_T=None, distance_m=None, sphere="octant", alpha_y
     ay, az = _grid(*sphere_ranges(sphere, step_deg, alpha_y_deg, alpha_z_deg), step_deg)
     folder = OutputFolder(out, "collisions") if out else None
     twin = _twin(setup)
-    result = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az, workers=workers)
+    with _bar("collisions: targets", len(ay) * len(az), True) as bar:
+        result = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az, workers=workers,
+                          progress=bar)
     summary = collision_summary(result)
     summary["distance_mm"] = result.points[0].distance_m * 1e3
     summary["scene"] = str(setup.scene)
@@ -390,7 +395,8 @@ def scene_import(mesh, *, name, units, pose, sample) -> JobResult:
     """Your own setup from a mesh, decomposed with coacd, as scene ``name``."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = import_scene(mesh, name, units, pose, sample)
+        with working("scene import: decomposing"):
+            result = import_scene(mesh, name, units, pose, sample)
     summary = {"scene": name, "path": str(result.path), "n_parts": result.n_parts, "cache_hit": result.cache_hit}
     line = (f"scene {name!r}: {result.n_parts} convex parts ({'from the cache' if result.cache_hit else 'decomposed with coacd'}), "
             f"written to {result.path}; use --scene {name}")

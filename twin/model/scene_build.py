@@ -149,21 +149,29 @@ def scene_spec(scene: SceneFile, parts: list[PartGeometry]) -> SceneSpec:
                      tuple(sample), {**components, **boxes}, colors, scene.placement_uncertainty_mm * 1e-3)
 
 
-def build_geometry(scene: SceneFile) -> list[PartGeometry]:
+def build_geometry(scene: SceneFile, progress=None) -> list[PartGeometry]:
+    """Every part built (``build_part``); ``progress(done, total)`` after each."""
     params = {**COACD_DEFAULTS, **SCENE_FILE_COACD, **scene.coacd}
-    return [build_part(p, params) for p in scene.parts]
+    out = []
+    for p in scene.parts:
+        out.append(build_part(p, params))
+        if progress:
+            progress(len(out), len(scene.parts))
+    return out
 
 
-def build_scene(scene_file: Path | str | SceneFile, out_dir: Path | str, *, views: bool = True) -> SceneBuild:
+def build_scene(scene_file: Path | str | SceneFile, out_dir: Path | str, *, views: bool = True,
+                progress=None) -> SceneBuild:
     """Build ``scene_file`` into ``out_dir/scene.xml`` with ``scene.json`` and, when ``views``, ``scene.rrd`` and
     ``views/*.png``. The folder is written as a whole (``twin.core.io.OutputFolder``): into a new or empty folder
     or one a scene build made, never through a link or over a file of the user's, and only once the written
-    scene has loaded with the robot and holds exactly the file's parts (``check_holds``)."""
+    scene has loaded with the robot and holds exactly the file's parts (``check_holds``). ``progress(done,
+    total)`` is told each part built."""
     t0 = time.perf_counter()
     scene = scene_file if isinstance(scene_file, SceneFile) else read_scene_file(scene_file)
     out_dir = Path(out_dir)
     folder = OutputFolder(out_dir, "scene build", adopt=_earlier_build)
-    parts = build_geometry(scene)
+    parts = build_geometry(scene, progress)
     spec = scene_spec(scene, parts)
     with folder as tmp:
         _write_loading(tmp / "scene.xml", spec)
