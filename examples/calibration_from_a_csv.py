@@ -30,15 +30,23 @@ def make_csv(path: Path, nominal) -> None:
     path.write_text("\n".join(rows) + "\n")
 
 
-out = Path(sys.argv[2] if len(sys.argv) > 2 else tempfile.mkdtemp(prefix="magtwin-cal-"))
-nominal = magtwin.Twin()
-csv = Path(sys.argv[1]) if len(sys.argv) > 1 else out / "hall.csv"
-if len(sys.argv) <= 1:
-    make_csv(csv, nominal)
-Q, B = magtwin.read_hall_data(csv)
-cal = magtwin.fit_hall(nominal, Q, B)
-path = magtwin.write_calibration(out / "cal.toml", nominal, cal, source=str(csv))
-calibrated = magtwin.Twin(magtwin.apply_calibration(nominal.setup, magtwin.load_calibration(path)))
-print(f"{len(Q)} readings: alpha_y offset {np.degrees(cal.values['rot_y_rad']):.2f} "
-      f"+- {np.degrees(cal.sigmas['rot_y_rad']):.2f} deg, polarization x{cal.values['polarization_scale']:.4f}, "
-      f"residual {cal.residual_rms_before_T * 1e3:.2f} -> {cal.residual_rms_after_T * 1e3:.3f} mT; wrote {path}")
+def calibrate(out: Path) -> None:
+    nominal = magtwin.Twin()
+    csv = Path(sys.argv[1]) if len(sys.argv) > 1 else out / "hall.csv"
+    if len(sys.argv) <= 1:
+        make_csv(csv, nominal)
+    Q, B = magtwin.read_hall_data(csv)
+    cal = magtwin.fit_hall(nominal, Q, B)
+    path = magtwin.write_calibration(out / "cal.toml", nominal, cal, source=str(csv))
+    calibrated = magtwin.Twin(magtwin.apply_calibration(nominal.setup, magtwin.load_calibration(path)))
+    print(f"{len(Q)} readings: alpha_y offset {np.degrees(cal.values['rot_y_rad']):.2f} "
+          f"+- {np.degrees(cal.sigmas['rot_y_rad']):.2f} deg, polarization x{cal.values['polarization_scale']:.4f}, "
+          f"residual {cal.residual_rms_before_T * 1e3:.2f} -> {cal.residual_rms_after_T * 1e3:.3f} mT; wrote {path}")
+    print(f"the calibrated twin at the first pose: {np.round(calibrated.state(Q[0]).B_sensor * 1e3, 3).tolist()} mT")
+
+
+if len(sys.argv) > 2:
+    calibrate(Path(sys.argv[2]))
+else:  # no folder given: a temporary one, removed at the end (give OUT_DIR to keep cal.toml)
+    with tempfile.TemporaryDirectory(prefix="magtwin-cal-") as folder:
+        calibrate(Path(folder))

@@ -23,10 +23,19 @@ for alpha_y, alpha_z in [(20, 10), (45, 45), (70, 80)]:  # deg: the paper's fiel
     q_prev = design.q
 plan = magtwin.plan_sequence(twin, stops)
 
-run_dir = sys.argv[1] if len(sys.argv) > 1 else tempfile.mkdtemp(prefix="magtwin-run-")
-with Ned2Emulator(setup, port=0, time_scale=0) as emulator:  # a virtual Ned2 on a free loopback port
-    robot = magtwin.connect_robot(f"127.0.0.1:{emulator.port}", client="pyniryo", setup=setup)
-    hall = magtwin.connect_hall("sim", twin, robot)
-    result = magtwin.execute_plan(plan, twin, robot, hall, f"{run_dir}/run")
-    robot.close()
-print(f"{result.completed}/{result.total} waypoints, stopped: {result.stopped}; log {result.log}")
+
+
+def run(run_dir: str) -> None:
+    with Ned2Emulator(setup, port=0, time_scale=0) as emulator:  # a virtual Ned2 on a free loopback port
+        robot = magtwin.connect_robot(f"127.0.0.1:{emulator.port}", client="pyniryo", setup=setup)
+        hall = magtwin.connect_hall("sim", twin, robot)
+        result = magtwin.execute_plan(plan, twin, robot, hall, f"{run_dir}/run")
+        robot.close()
+    print(f"{result.completed}/{result.total} waypoints, stopped: {result.stopped}; log {result.log}")
+
+
+if len(sys.argv) > 1:
+    run(sys.argv[1])
+else:  # no folder given: a temporary one, removed at the end (give RUN_DIR to keep the log)
+    with tempfile.TemporaryDirectory(prefix="magtwin-run-") as folder:
+        run(folder)

@@ -1,31 +1,34 @@
 """A QCoDeS measurement: sweep theta at a fixed 5 mT with the robot as a vector magnet (AMI430 3D parameter
-names), recording the Hall sensor's measured field in a qcodes.dataset database.
+names), recording the Hall sensor's measured field with ``dond`` in a qcodes.dataset database.
 
 Needs the `qcodes` extra. Run: python examples/qcodes_theta_sweep.py [DB_FILE]
 """
 import sys
 import tempfile
+from pathlib import Path
 
-import numpy as np
-from qcodes.dataset import Measurement, initialise_or_create_database_at, load_or_create_experiment
+from qcodes.dataset import LinSweep, dond, initialise_or_create_database_at, load_or_create_experiment
 
 from magtwin.qcodes import RobotVectorMagnet
 
-db = sys.argv[1] if len(sys.argv) > 1 else f"{tempfile.mkdtemp(prefix='magtwin-qcodes-')}/sweep.db"
-initialise_or_create_database_at(db)
-experiment = load_or_create_experiment("theta_sweep", sample_name="nv")
-magnet = RobotVectorMagnet("robot_magnet", robot="sim", scene="confocal", hall="sim")
-try:
-    magnet.spherical([5e-3, 20.0, 30.0])  # T, deg, deg (sensor frame)
-    meas = Measurement(exp=experiment)
-    meas.register_parameter(magnet.theta)
-    meas.register_parameter(magnet.field_measured, setpoints=(magnet.theta,))
-    with meas.run() as saver:
-        for theta in np.linspace(20, 70, 6):
-            magnet.theta(theta)
-            saver.add_result((magnet.theta, theta), (magnet.field_measured, magnet.field_measured()))
-    data = saver.dataset.get_parameter_data()["robot_magnet_field_measured"]
-    for theta, B in zip(data["robot_magnet_theta"], data["robot_magnet_field_measured"]):
-        print(f"theta {theta:5.1f} deg: measured |B| {B * 1e3:.3f} mT")
-finally:
-    magnet.close()
+
+def sweep(db: Path) -> None:
+    initialise_or_create_database_at(db)
+    experiment = load_or_create_experiment("theta_sweep", sample_name="nv")
+    magnet = RobotVectorMagnet("robot_magnet", robot="sim", scene="confocal", hall="sim")
+    try:
+        magnet.spherical([5e-3, 20.0, 30.0])  # T, deg, deg (sensor frame)
+        dataset, _, _ = dond(LinSweep(magnet.theta, 20.0, 70.0, 6), magnet.field_measured, exp=experiment,
+                             show_progress=False)
+        data = dataset.get_parameter_data()["robot_magnet_field_measured"]
+        for theta, B in zip(data["robot_magnet_theta"], data["robot_magnet_field_measured"]):
+            print(f"theta {theta:5.1f} deg: measured |B| {B * 1e3:.3f} mT")
+    finally:
+        magnet.close()
+
+
+if len(sys.argv) > 1:
+    sweep(Path(sys.argv[1]))
+else:  # no database given: a temporary one, removed at the end (give DB_FILE to keep it)
+    with tempfile.TemporaryDirectory(prefix="magtwin-qcodes-") as folder:
+        sweep(Path(folder) / "sweep.db")

@@ -39,6 +39,8 @@ def _run(args, cwd: Path, home: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "MAGTWIN_HOME": str(home), "TMPDIR": str(temp)}
     done = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
     assert set(outside.iterdir()) == before, f"written outside the test's folder: {set(outside.iterdir()) - before}"
+    left = [p.name for p in temp.iterdir() if p.name.startswith("magtwin-")]
+    assert not left, f"left behind in the temp folder: {left}"  # an example's own temporary folder goes with it
     return done
 
 

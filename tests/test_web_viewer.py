@@ -144,3 +144,19 @@ def test_the_emulator_with_a_viewer_ends_on_sigterm():
         if emu.poll() is None:
             emu.kill()
             emu.wait()
+
+
+@pytest.mark.slow
+def test_the_viewer_magtwin_starts_sends_and_writes_no_analytics(user_home_in_the_run):
+    """Issue 35, item 4: rerun's viewer, started by --rerun web, wrote ~/.config/rerun/analytics.json with
+    analytics on. The processes magtwin starts run with them off: nothing written, nothing sent."""
+    from twin.model.web_viewer import WebAddress, WebViewer
+
+    viewer = WebViewer(WebAddress("127.0.0.1", _free_port()))
+    try:
+        assert viewer.alive()
+        time.sleep(1.0)
+    finally:
+        viewer.stop()
+    written = [p for p in user_home_in_the_run.rglob("*") if "rerun" in str(p.relative_to(user_home_in_the_run))]
+    assert written == []

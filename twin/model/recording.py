@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.core.lazy import lazy_module
-from twin.model.web_viewer import WebViewer, check_free, is_web_target, parse_web_target
+from twin.model.web_viewer import WebViewer, analytics_off, check_free, is_web_target, parse_web_target
 
 mujoco = lazy_module("mujoco")
 
@@ -86,7 +86,8 @@ class Recorder:
         target = str(target)
         self.web = None
         if target == "spawn":
-            self.rec.spawn(default_blueprint=blueprint())
+            with analytics_off():  # the viewer it starts sends nothing anywhere
+                self.rec.spawn(default_blueprint=blueprint())
         elif is_web_target(target):
             self.web = WebViewer(parse_web_target(target), target)
             self.rec.connect_grpc(self.web.grpc_url, default_blueprint=blueprint())

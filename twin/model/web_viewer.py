@@ -102,6 +102,32 @@ def _rerun_command() -> list[str]:
     return [sys.executable, "-m", "rerun"]
 
 
+NO_ANALYTICS = {"CI": "1"}  # rerun's viewer sends no usage data on CI, and then writes no analytics files either
+
+
+def no_analytics_env() -> dict:
+    """The environment for the rerun processes magtwin starts: a lab instrument sends nothing anywhere, so rerun's
+    analytics (on by default in its viewer, which otherwise writes ~/.config/rerun/analytics.json and reports
+    usage) are off for them, without touching the user's own rerun settings (``docs/conventions.md``, Where magtwin writes)."""
+    return {**os.environ, **NO_ANALYTICS}
+
+
+@contextlib.contextmanager
+def analytics_off():
+    """This process's environment with rerun's analytics off while a viewer is spawned from it (``rr.spawn``
+    starts the viewer with the environment it finds)."""
+    saved = {k: os.environ.get(k) for k in NO_ANALYTICS}
+    os.environ.update(NO_ANALYTICS)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
     """The servers end when magtwin does, even if it is killed: Linux's parent-death signal."""
     with contextlib.suppress(Exception):
@@ -123,7 +149,7 @@ class WebViewer:
                    "--port", str(self.grpc_port), "--web-viewer-port", str(address.port),
                    "--server-memory-limit", SERVER_MEMORY_LIMIT, "--cors-allow-origin", origin]
         self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.DEVNULL,
+                                        stderr=subprocess.DEVNULL, env=no_analytics_env(),
                                         start_new_session=True,  # a Ctrl-C in the terminal stops the job, not this
                                         preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
         _live.append(self)
