@@ -95,7 +95,8 @@ def budget_figure(summary: dict, path: Path, title: str = "") -> Path:
     ax.set_yticks(y, [f"{n} ({summary['sources'][n]['value']:g} {summary['sources'][n]['unit']})" for n in names])
     ax.invert_yaxis()
     ax.set_xlabel("mean angular error, this source alone (deg)")
-    ax.legend(loc="lower right", fontsize=8)
+    # below the bars, not on them: the largest source's bar reaches the axes' right edge
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, fontsize=8, frameon=False)
     counts = np.array(summary["histogram"]["counts"])
     w = summary["histogram"]["bin_deg"]
     hx.bar(np.arange(len(counts)) * w + w / 2, counts, w * 0.9)

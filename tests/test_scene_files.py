@@ -19,6 +19,7 @@ from twin.model.scenes import load_mesh
 from twin.studies.scan import grid, run_scan
 
 PARTS = asset("parts")
+ROOT_SCENE = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples" / "scenes" / "breadboard.toml"
 
 
 @pytest.fixture
@@ -489,3 +490,37 @@ def test_edits_and_builds_never_damage_what_is_there(home):
     with pytest.raises(TouchAborted, match="no answer on standard input"):
         HandGuided(ask=nobody).contact(touch_targets(scene)[0], None, None, 0.01, robot, None)
     assert not robot.learning_mode()  # torque back on
+
+
+@pytest.mark.slow
+def test_a_scene_built_from_python_draws_its_views_with_the_arm_as_the_cli_does(home):
+    """Issue 35, item 6: from Python (no MUJOCO_GL, no display) the views came out empty with GLFW's 'DISPLAY
+    missing'; the arm's links (collision shapes, group 3) were not drawn, so the tool hung in the air."""
+    import os
+
+    script = ("import json, sys\nfrom twin.model.scene_build import build_scene\n"
+              "b = build_scene(sys.argv[1], sys.argv[2])\n"
+              "print(json.dumps(json.load(open(sys.argv[2] + '/scene.json'))['views']))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    out = subprocess.run([sys.executable, "-c", script, str(ROOT_SCENE), str(home / "built")], capture_output=True,
+                         text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    views = json.loads(out.stdout)
+    assert "png_error" not in views and len(views["png"]) == 3 and "DISPLAY" not in out.stderr
+    import matplotlib.image
+
+    front = matplotlib.image.imread(views["png"][0])[..., :3]
+    grey = ((front.mean(axis=2) > 0.45) & (np.ptp(front, axis=2) < 0.06)).mean()  # the Ned2's light grey links, lit
+    assert grey > 0.03, grey  # 6 % of the front view here; without the links drawn, 0
+
+
+def test_the_nv_figure_draws_an_ambiguous_sigma_capped_and_says_so():
+    from matplotlib.figure import Figure
+
+    from twin.studies.figures import NV_CAP_DEG, _capped_bars
+
+    ax = Figure().subplots()
+    _capped_bars(ax, np.arange(3), [0.08, 0.9, 132.9], "reported 1 sigma")
+    heights = [p.get_height() for p in ax.patches]
+    assert heights == [0.08, 0.9, NV_CAP_DEG] and ax.patches[2].get_hatch() == "//"
+    assert [t.get_text() for t in ax.texts] == ["0.08", "0.9", "1.3e+02 (capped)"]

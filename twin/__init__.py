@@ -19,7 +19,13 @@ load only when something that needs them is used.
 """
 from __future__ import annotations
 
+import os
+
 from twin.core.lazy import lazy_names
+
+if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    # before MuJoCo is imported: pictures render off-screen without a display, from Python as from the command line
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 __getattr__, __dir__, __all__ = lazy_names(__name__, {
     "twin.model.collision": ("CollisionChecker", "CollisionReport", "Contact"),

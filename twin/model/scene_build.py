@@ -274,22 +274,46 @@ def write_views(scene_xml: Path, out_dir: Path) -> dict:
     return out
 
 
+def _framing(model, data, twin) -> tuple[np.ndarray, float]:
+    """(look-at point, camera distance) that frame the apparatus and the sample, with the arm behind them: the
+    centre of the scene's geoms (the table and the floor left out, they would frame the room) and a distance at
+    which their extent fills about two thirds of MuJoCo's 45 deg field of view."""
+    scene = [g for g in twin.assembly.scene_geoms if model.geom_rbound[g] > 0
+             and mujoco_name(model, g) not in ("table", "floor")]
+    points = [twin.sensor_pos] + [data.geom_xpos[g] for g in scene]
+    reach = [0.05] + [float(model.geom_rbound[g]) for g in scene]
+    lo = np.min([p - r for p, r in zip(points, reach)], axis=0)
+    hi = np.max([p + r for p, r in zip(points, reach)], axis=0)
+    extent = float(np.linalg.norm(hi - lo))
+    return (lo + hi) / 2, float(np.clip(1.05 * extent / (2 * np.tan(np.radians(22.5))), 0.3, 2.5))
+
+
+def mujoco_name(model, geom: int) -> str:
+    import mujoco
+
+    return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(geom)) or ""
+
+
 def _render_views(twin, folder: Path) -> list[str]:
     import matplotlib.image
     import mujoco
 
+    from twin.bench.ned2 import HOME
+
     model = twin.assembly.model
     data = mujoco.MjData(model)
+    data.qpos[twin.assembly.joint_qpos] = HOME  # the arm at home, holding its tool, as the recording shows it
     mujoco.mj_forward(model, data)
     folder.mkdir(parents=True, exist_ok=True)
     cam = mujoco.MjvCamera()
-    cam.lookat[:] = twin.sensor_pos  # the apparatus around the sample, the arm at home behind it
-    cam.distance = 0.9
+    cam.lookat[:], cam.distance = _framing(model, data, twin)
+    shown = mujoco.MjvOption()
+    shown.geomgroup[:] = 1  # the Ned2's links are collision shapes in group 3, which MuJoCo hides by default
     paths = []
     with mujoco.Renderer(model, height=480, width=640) as renderer:
         for name, (azimuth, elevation) in VIEWS.items():
             cam.azimuth, cam.elevation = azimuth, elevation
-            renderer.update_scene(data, camera=cam)
+            renderer.update_scene(data, camera=cam, scene_option=shown)
             path = folder / f"{name}.png"
             matplotlib.image.imsave(path, renderer.render())
             paths.append(str(path))

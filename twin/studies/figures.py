@@ -225,19 +225,29 @@ def rehearsal_figures(summary: dict, out: Path) -> list[Path]:
     nv = summary["nv"]
     runs = [k for k in ("trajectory_1", "trajectory_2", "adaptive") if nv[k].get("error_deg") is not None]
     fig, ax = _subplots(figsize=(6, 4), constrained_layout=True)
-    errors = ax.bar(np.arange(len(runs)) - 0.2, [nv[k]["error_deg"] for k in runs], 0.4, label="error vs truth")
-    # every value as it is (the axis is logarithmic): an ambiguous fit's sigma of 172 deg is drawn as 172, and
-    # written on its bar, as the report says it
-    sigmas = ax.bar(np.arange(len(runs)) + 0.2, [nv[k]["sigma_deg"] for k in runs], 0.4, label="reported 1 sigma")
-    for bars in (errors, sigmas):
-        ax.bar_label(bars, fmt="%.2g", fontsize=8)
+    for offset, key, label in ((-0.2, "error_deg", "error vs truth"), (0.2, "sigma_deg", "reported 1 sigma")):
+        _capped_bars(ax, np.arange(len(runs)) + offset, [nv[k][key] for k in runs], label)
     ax.set_xticks(range(len(runs)), [r.replace("_", " ") for r in runs])
     ax.set_ylabel("deg")
-    ax.set_yscale("log")
+    ax.set_ylim(0, NV_CAP_DEG * 1.25)
     ax.axhline(1.0, color="red", ls=":", label="1 deg")
-    ax.legend()
+    ax.set_title(f"bars above {NV_CAP_DEG:g} deg drawn at {NV_CAP_DEG:g} (hatched), their value written", fontsize=8)
+    ax.legend(fontsize=8)
     paths.append(save_figure(fig, out / "nv.png"))
     return paths
+
+
+NV_CAP_DEG = 5.0  # an ambiguous fit's sigma (132.9 deg seen) would flatten every other bar: drawn capped
+
+
+def _capped_bars(ax, x, values, label) -> None:
+    """Bars of ``values`` (deg) with those above NV_CAP_DEG drawn at the cap, hatched, and every value written."""
+    values = np.asarray(values, float)
+    bars = ax.bar(x, np.minimum(values, NV_CAP_DEG), 0.4, label=label)
+    for bar, v in zip(bars, values):
+        if v > NV_CAP_DEG:
+            bar.set_hatch("//")
+    ax.bar_label(bars, labels=[f"{v:.2g}" + (" (capped)" if v > NV_CAP_DEG else "") for v in values], fontsize=8)
 
 
 def placement_heatmap(result, path: Path, title: str = "") -> Path:
