@@ -23,3 +23,18 @@ def test_the_site_builds_with_warnings_as_errors(tmp_path):
         assert f"twin.{wing}" in page and "sig-name" in page  # the wing's modules, with their documented members
     commands = (site / "commands.html").read_text()
     assert "magtwin calibrate plan" in commands and "--poses" in commands  # generated from the parsers
+
+
+def test_the_tutorials_scene_file_is_the_examples_own():
+    """Issue 35, item 9b: the tutorial's excerpt and examples/scenes/breadboard.toml had drifted apart. The excerpt
+    is the example's sample and first parts (their features included), the files named beside it."""
+    import re
+    import tomllib
+
+    text = (ROOT / "docs" / "tutorials" / "scene_from_cad.md").read_text()
+    excerpt = tomllib.loads(re.search(r"```toml\n(.*?)```", text, re.S).group(1))
+    example = tomllib.loads((ROOT / "examples" / "scenes" / "breadboard.toml").read_text())
+    assert excerpt["sample"] == example["sample"]
+    for mine, theirs in zip(excerpt["part"], example["part"], strict=False):
+        assert Path(theirs["file"]).name == mine["file"]
+        assert {k: v for k, v in mine.items() if k != "file"} == {k: v for k, v in theirs.items() if k != "file"}

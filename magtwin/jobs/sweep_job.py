@@ -96,10 +96,16 @@ def sweep(setup, *, field_T=5e-3, plane="xy", range_deg=(0.0, 270.0), step_deg=1
         with folder as tmp:
             _write(tmp, roll, arm, summary)
     line = (f"{summary['n_reached']} of {summary['n_steps']} steps, {summary['n_reached'] - summary['n_designed_steps']}"
-            f" with joint 6 in {summary['n_segments']} configuration(s): max {summary['max_angle_error_deg']} deg, {summary['max_amplitude_error_mT']} mT; "
+            f" with joint 6 in {summary['n_segments']} configuration(s): max {_num(summary['max_angle_error_deg'], 3)} deg, "
+            f"{_num(summary['max_amplitude_error_mT'], 4)} mT; "
             f"arm {summary['arm_seconds']:.1f} s against {summary['cylinder']['arm_seconds']:.1f} s by whole-arm "
             f"motion with the cylinder")
     return JobResult(summary, line, out)
+
+
+def _num(x, digits: int) -> str:
+    """A number for people: fixed decimals (a numerical zero of 5e-12 deg reads 0.000), n/a for none."""
+    return "n/a" if x is None else f"{x:.{digits}f}"
 
 
 def _rows(name, sweep) -> list[list]:

@@ -141,7 +141,9 @@ def info(setup) -> JobResult:
     line = (f"scene {summary['scene']}; sensor at {summary['sensor']['position_m']} m, rpy "
             f"{summary['sensor']['rpy_deg']} deg; tool: {tool.count} x {label} {m.shape} {size} mm, magnetised "
             f"along tool {'xyz'[int(np.argmax(np.abs(tool.polarization_direction)))]}, hole {t['hole']}; mass "
-            f"{t['mass_kg'] * 1e3:.1f} g of 300 g payload; moment {t['magnet_moment_Am2']:.3f} A m^2")
+            f"{t['mass_kg'] * 1e3:.1f} g of 300 g payload; moment {t['magnet_moment_Am2']:.3f} A m^2; field engine "
+            f"{summary['field_engine']}, IK {summary.get('ik_engine', '?')}; joint ranges (deg) "
+            + ", ".join(f"{j['lower_deg']:g}..{j['upper_deg']:g}" for j in summary["joints"]))
     return JobResult(summary, line)
 
 
