@@ -94,11 +94,12 @@ class OctantStage:
     angle_errors_deg: list[float]
     similarities: list[float]
     expected: dict = field(default_factory=dict)  # calibration.budget predictions after calibration
+    step_deg: float | None = None  # the octant grid's step (coverage depends on the grid: docs/field.md section 9)
 
     def summary(self) -> dict:
         ds = self.design.summary()
         a, S = self.angle_errors_deg, self.similarities
-        return {"n_targets": ds["n_targets"], "coverage": ds["coverage"], "n_run": self.n_run,
+        return {"n_targets": ds["n_targets"], "step_deg": self.step_deg, "coverage": ds["coverage"], "n_run": self.n_run,
                 "run_stopped": self.run_stopped, "expected_accuracy": self.expected,
                 "angle_error_deg_mean": float(np.mean(a)) if a else None,
                 "angle_error_deg_max": float(np.max(a)) if a else None,
@@ -404,7 +405,7 @@ def octant_stage(bench: Bench, calibrated) -> OctantStage:
     expected = expected_accuracy(bench, design)
     p.done(f"{len(recs)} poses, mean angular error {np.mean(ang) if ang else float('nan'):.2f} deg (the error budget "
            f"expects {expected['this_bench']['mean_deg'] if expected else float('nan'):.2f})")
-    return OctantStage(design, len(recs), result.stopped, ang, S, expected)
+    return OctantStage(design, len(recs), result.stopped, ang, S, expected, t.step_deg)
 
 
 EXPECTED_RUNS = 20  # simulated benches behind the expected accuracy
@@ -518,12 +519,21 @@ def final_stage(bench: Bench, calibrated, nv: NVStage) -> FinalStage:
                 final.finish = {"moves": len(last["finish"]), "scale": done.scale,
                                 "sigma_deg": float(np.degrees(done.sigma_rad)),
                                 "estimated_angle_before_deg": float(np.degrees(done.angle_before_rad)),
-                                "rounds": done.rounds}
+                                "rounds": done.rounds, "move_scatter_mT": _move_scatter_mT(calibrated, last["rec"])}
             except RuntimeError as err:
                 final.finish = {"failed": str(err)}
             final.open_loop = open_loop
     p.done(f"field {final.angle_to_nv_axis_deg if final.ok else float('nan'):.2f} deg from the NV axis")
     return final
+
+
+def _move_scatter_mT(twin, rec) -> float:
+    """How much one move scatters |B| at the final pose (mT, 1 sd along the field): the arm's repeatability, a
+    fresh error every move (``bridge.refine.move_scatter``). The finish corrects the twin's own error of magnitude
+    (its scale); what it cannot correct is this draw, which every move, the open-loop one too, makes afresh."""
+    from bridge.refine import JOINT_REPEATABILITY_RAD, move_scatter
+
+    return float(move_scatter(twin, np.array(rec["q_meas"]), JOINT_REPEATABILITY_RAD)[1] * 1e3)
 
 
 def _set_final(bench: Bench, calibrated, B_target, q_from, name: str, method: str | None = None,

@@ -102,13 +102,16 @@ def headline(s: dict) -> dict:
             "alpha_y_offset_deg": r2(c["rotation_offset_deg"][1]), "alpha_y_true_deg": r2(c["rotation_true_deg"][1]),
             "moment_tilt_deg": r2(c["moment_tilt_deg"]), "moment_tilt_true_deg": r2(c["moment_tilt_true_deg"]),
             "residual_before_mT": round(c["residual_rms_before_mT"], 3), "residual_after_mT": round(c["residual_rms_after_mT"], 3),
-            "octant_targets": sc["n_targets"], "coverage_auto_pct": round(100 * sc["coverage"]["auto"]),
+            "octant_targets": sc["n_targets"], "octant_step_deg": sc.get("step_deg"),
+            "coverage_auto_pct": round(100 * sc["coverage"]["auto"]),
             "coverage_axis_pct": round(100 * sc["coverage"]["axis"]), "octant_mean_deg": r2(sc["angle_error_deg_mean"]),
             "expected_mean_deg": r2(e.get("mean_deg")), "expected_band_deg": [r2(e.get("bench_mean_deg_p05")),
                                                                               r2(e.get("bench_mean_deg_p95"))],
             "nv_points": nv["n_points"], "nv_error_deg": r2(nv["error_deg"]),
             "final_open_loop_deg": r2((f.get("open_loop") or {}).get("angle_to_nv_axis_deg")),
-            "final_deg": r2(f.get("angle_to_nv_axis_deg")), "final_magnitude_error_mT": r2(f.get("magnitude_error_mT"))}
+            "final_deg": r2(f.get("angle_to_nv_axis_deg")), "final_magnitude_error_mT": r2(f.get("magnitude_error_mT")),
+            "final_open_loop_magnitude_error_mT": r2((f.get("open_loop") or {}).get("magnitude_error_mT")),
+            "final_move_scatter_mT": r2((f.get("finish") or {}).get("move_scatter_mT"))}
 
 
 def headline_markdown(h: dict) -> str:
@@ -119,11 +122,14 @@ def headline_markdown(h: dict) -> str:
                             f"alpha_y offset {h['alpha_y_offset_deg']} deg (true {h['alpha_y_true_deg']}), moment "
                             f"{h['moment_tilt_deg']} deg off the magnet axis (true {h['moment_tilt_true_deg']}), "
                             f"residual {h['residual_before_mT']} -> {h['residual_after_mT']} mT"),
-            ("octant at 5 mT, confocal scene", f"{h['octant_targets']} targets, {h['coverage_auto_pct']} % covered "
-                                               f"(axis-aligned poses alone {h['coverage_axis_pct']} %)"),
+            ("octant at 5 mT, confocal scene", f"{h['octant_targets']} targets ({h['octant_step_deg']:g} deg grid), "
+                                               f"{h['coverage_auto_pct']} % covered (axis-aligned poses alone "
+                                               f"{h['coverage_axis_pct']} %)"),
             ("octant, measured open loop", f"mean {h['octant_mean_deg']} deg (the error budget expects "
                                            f"{h['expected_mean_deg']}, benches {band[0]}-{band[1]})"),
             ("NV axis", f"{h['nv_error_deg']} deg from the truth after {h['nv_points']} adaptive ODMR points"),
             ("final field along the NV", f"{h['final_open_loop_deg']} deg open loop, {h['final_deg']} deg after the NV "
-                                         f"finish, {h['final_magnitude_error_mT']} mT off in magnitude")]
+                                         f"finish; |B| {h['final_open_loop_magnitude_error_mT']} and "
+                                         f"{h['final_magnitude_error_mT']} mT off, each one draw of a move's "
+                                         f"{h['final_move_scatter_mT']} mT scatter")]
     return "\n".join(["| | |", "|---|---|", *(f"| {a} | {b} |" for a, b in rows)]) + "\n"

@@ -38,3 +38,33 @@ def test_the_tutorials_scene_file_is_the_examples_own():
     for mine, theirs in zip(excerpt["part"], example["part"], strict=False):
         assert Path(theirs["file"]).name == mine["file"]
         assert {k: v for k, v in mine.items() if k != "file"} == {k: v for k, v in theirs.items() if k != "file"}
+
+
+def test_every_number_block_in_the_docs_is_what_its_record_renders():
+    """Issue 35, item 7: the docs quoted numbers of earlier runs (budget.md's calibrated mode 1.38 deg where a fresh
+    run gives 1.62). Every measured table and sentence is a block rendered from a record of a real run under
+    docs/figures/ (tools/make_figures.py writes both): a block edited by hand, or a record made again without
+    its blocks, fails here and names the block."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("doc_numbers", ROOT / "tools" / "doc_numbers.py")
+    numbers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(numbers)
+    assert numbers.stale() == [] and numbers.unmarked() == []
+
+
+def test_every_derivation_the_code_cites_exists():
+    """'docs/X.md section N' in the code and the docs names a file and a numbered section that are there."""
+    import re
+
+    cited = set()
+    for path in [*ROOT.glob("*/**/*.py"), *(ROOT / "docs").rglob("*.md")]:
+        if ".venv" in path.parts or "site" in path.parts:
+            continue
+        cited |= {(m[0], int(m[1])) for m in re.findall(r"docs/([\w/]+\.md)`? section (\d+)", path.read_text())}
+    missing = []
+    for doc, n in sorted(cited):
+        text = (ROOT / "docs" / doc).read_text() if (ROOT / "docs" / doc).is_file() else ""
+        if not re.search(rf"^## {n}\. ", text, re.M):
+            missing.append(f"docs/{doc} section {n}")
+    assert not missing, missing

@@ -128,6 +128,9 @@ def _setup_entry(s) -> dict:
 def _why(best, default) -> str:
     """What the best setup gains over the given one, by the reasons the given one misses targets for."""
     gain = 100 * (best.coverage - default.coverage)
+    if default.coverage >= 1.0:
+        return ("the setup as given already covers every target (100 %): no setup can do better; ask more of the "
+                "search (a stronger field, the full sphere, a finer grid) to tell setups apart")
     if best is default:
         return (f"no setup searched covers more than the setup as given ({100 * default.coverage:.1f} %): keep it; "
                 f"targets it misses, by reason: " + (", ".join(f"{k.replace('_', ' ')} {n}" for k, n in
