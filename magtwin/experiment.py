@@ -65,9 +65,10 @@ class TargetsSection(_Strict):
         """Refused when read, before anything is allocated: the octant grid is (90 / step + 1) squared."""
         from twin.studies.scan import MAX_GRID_TARGETS
 
-        n = (int(90 / v) + 1) ** 2
+        side = 90 / v  # a denormal step makes this infinite: compared as a float before it is counted
+        n = (int(side) + 1) ** 2 if side < MAX_GRID_TARGETS else float("inf")
         if n > MAX_GRID_TARGETS:
-            raise ValueError(f"a {v:g}-degree step makes an octant grid of {n} targets, more than the "
+            raise ValueError(f"a {v:g}-degree step makes an octant grid of {n:g} targets, more than the "
                              f"{MAX_GRID_TARGETS} magtwin takes (a step of at least 0.64 deg)")
         return v
 

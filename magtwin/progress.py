@@ -63,7 +63,11 @@ def working(stage: str, refresh_s: float = 0.5):
     ticker.start()
     try:
         yield bar
+    except BaseException:
+        bar.bar.close()  # a stage that failed says nothing of its own: the error is the one line
+        raise
+    else:
+        bar.done()
     finally:
         stop.set()
         ticker.join()
-        bar.done()

@@ -151,14 +151,14 @@ def _two_targets(twin):
     from twin.planning.sequence import plan_sequence
     from twin.studies.scan import grid, run_scan
 
-    return plan_sequence(twin, run_scan(twin, field_T=5e-3, alpha_y=grid(20, 40, 20, "alpha_y"),
+    return plan_sequence(twin, run_scan(twin, field_T=5e-3, alpha_y=grid(30, 60, 30, "alpha_y"),
                                         alpha_z=grid(20, 20, 10, "alpha_z")))
 
 
 @pytest.mark.slow
 def test_no_false_alarm_in_20_runs_under_load_and_a_reversed_magnet_still_stops_the_arm(twin, tmp_path):
     """The issue's case, shortened in time, not in kind: a finished two-target plan run 20 times against the
-    emulated Ned2 (at a tenth of real time) and kit, with a busy process per core beside them."""
+    emulated Ned2 (at a twentieth of real time) and kit, with a busy process per core beside them."""
     pytest.importorskip("pyniryo")
     from bridge.pyniryo_link import PyNiryoLink
 
@@ -169,7 +169,7 @@ def test_no_false_alarm_in_20_runs_under_load_and_a_reversed_magnet_still_stops_
     emulators, hogs = [], []
     try:
         emulators.append(_start(["emulate", "ned2", "--port", str(port), "--state-port", str(state),
-                                 "--rosbridge-port", "0", "--time-scale", "0.1"], "Ned2 emulator", env))
+                                 "--rosbridge-port", "0", "--time-scale", "0.05"], "Ned2 emulator", env))
         hall_args = ["emulate", "hall", "--robot-state", f"127.0.0.1:{state}", "--link", str(tmp_path / "kit")]
         emulators.append(_start(hall_args, "Hall emulator", env))
         hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]

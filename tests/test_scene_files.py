@@ -19,7 +19,6 @@ from twin.model.scenes import load_mesh
 from twin.studies.scan import grid, run_scan
 
 PARTS = asset("parts")
-ROOT_SCENE = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples" / "scenes" / "breadboard.toml"
 
 
 @pytest.fixture
@@ -502,7 +501,10 @@ def test_a_scene_built_from_python_draws_its_views_with_the_arm_as_the_cli_does(
               "b = build_scene(sys.argv[1], sys.argv[2])\n"
               "print(json.dumps(json.load(open(sys.argv[2] + '/scene.json'))['views']))\n")
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
-    out = subprocess.run([sys.executable, "-c", script, str(ROOT_SCENE), str(home / "built")], capture_output=True,
+    scene = home / "one.toml"  # one part, cheap to decompose: the views are what is tested
+    scene.write_text(f'[sample]\nposition_mm = [330, 0, 50]\n[[part]]\nname = "stage"\nfile = "{PARTS / "xy_stage_70.stl"}"'
+                     f'\nunits = "mm"\npose_mm_deg = [330, 0, 0, 0, 0, 0]\n')
+    out = subprocess.run([sys.executable, "-c", script, str(scene), str(home / "built")], capture_output=True,
                          text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     views = json.loads(out.stdout)

@@ -116,12 +116,21 @@ def test_a_fifo_is_refused_not_waited_on(home):
         import_scene(home / "pipe.stl", "bad", "m", (0, 0, 0, 0, 0, 0), (0.3, 0, 0.1))
 
 
-def test_wrong_units_warn(home):
-    mesh = _ring(home / "ring.stl")  # 120 mm across, declared as metres
+def test_wrong_units_are_refused_or_warned(home):
+    """A ring 120 mm across declared as metres is 120 m: no lab setup, refused in one line (issue 35, item 17);
+    one declared as mm that is really in metres (0.12 mm) only looks odd, and is warned about."""
+    mesh = _ring(home / "ring.stl")
+    with pytest.raises(SceneError, match="120.0 m across in m: not a lab setup.*is it in mm"):
+        import_scene(mesh, "big", "m", (0, 0, 0, 0, 0, 0), (0.3, 0, 0.2))
+    tiny = home / "tiny.stl"
+    trimesh.load(mesh).apply_scale(1e-3).export(tiny)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        import_scene(mesh, "big", "m", (0, 0, 0, 0, 0, 0), (0.3, 0, 0.2))
-    assert any("is it in mm" in str(w.message) for w in caught)
+        try:
+            import_scene(tiny, "tiny", "mm", (300, 0, 0, 0, 0, 0), (300, 0, 100))
+        except SceneError:
+            pass  # a part of 0.12 mm may also decompose into nothing: the warning came first
+    assert any("is it in m?" in str(w.message) for w in caught)
 
 
 @pytest.mark.slow  # a subprocess or a long simulation: not in the quick loop

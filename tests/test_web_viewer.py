@@ -152,11 +152,14 @@ def test_the_viewer_magtwin_starts_sends_and_writes_no_analytics(user_home_in_th
     analytics on. The processes magtwin starts run with them off: nothing written, nothing sent."""
     from twin.model.web_viewer import WebAddress, WebViewer
 
+    def rerun_files():  # other tests run rerun's own command line (rrd verify), which is theirs, not magtwin's
+        return {p for p in user_home_in_the_run.rglob("*") if "rerun" in str(p.relative_to(user_home_in_the_run))}
+
+    before = rerun_files()
     viewer = WebViewer(WebAddress("127.0.0.1", _free_port()))
     try:
         assert viewer.alive()
         time.sleep(1.0)
     finally:
         viewer.stop()
-    written = [p for p in user_home_in_the_run.rglob("*") if "rerun" in str(p.relative_to(user_home_in_the_run))]
-    assert written == []
+    assert rerun_files() - before == set()

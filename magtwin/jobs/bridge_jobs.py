@@ -146,10 +146,11 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
         result = execute_plan(plan, twin, robot_link, sensor, out, resume=resume, speed=speed, gate=gate,
                               on_waypoint=on_waypoint, tolerances=Tolerances(refine=refine, motion=motion), prepared=prepared)
     finally:
-        bar.done()
+        bar.bar.close()
         robot_link.close()
         if recorder:
             recorder.close()
+    bar.done(f"{result.completed} of {result.total}")
     summary = {"completed": result.completed, "total": result.total, "log": str(result.log), "stopped": result.stopped}
     lenient = sensor is not None and hall != "sim" and twin.setup.calibration_rms_T is None  # a sim Hall is the twin
     notes = [LENIENT_CHECK] if lenient else []

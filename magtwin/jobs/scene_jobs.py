@@ -31,8 +31,10 @@ def scene_build(scene_file, *, out, views: bool = True) -> JobResult:
     bar = Progress("scene build: parts", len(read_scene_file(scene_file).parts))
     try:
         build = build_scene(scene_file, out, views=views, progress=bar)
-    finally:
-        bar.done()
+    except BaseException:
+        bar.bar.close()  # a build that failed says only why
+        raise
+    bar.done()
     report = build.report()
     cached = len(report["from_cache"])
     line = (f"scene {build.scene.name!r}: {report['n_parts']} parts, {report['n_convex_parts']} convex parts "
@@ -69,7 +71,7 @@ def scene_add(scene_file, *, file, pose_mm_deg, name=None, units=None, color=Non
     part = Part(name, resolved, (0,) * 6, units,
                 tuple(color) if color else None, (), str(file))
     part = replace(part, **_placed(scene, pose_mm_deg, hole))
-    written = write_scene_file(_buildable(scene.with_part(part)))
+    written = write_scene_file(_buildable(scene.with_part(part), name))
     read_scene_file(written).part(name)
     return JobResult({"scene_file": str(written), "part": name, "n_parts": len(scene.parts) + 1},
                      f"part {name!r} added", written_to=written)
@@ -79,17 +81,19 @@ def scene_move(scene_file, *, part, pose_mm_deg, hole=None) -> JobResult:
     """Give one part of a scene file a new pose (mm, deg): in the world, or relative to a breadboard hole."""
     scene = read_scene_file(scene_file)
     old = scene.part(part)
-    written = write_scene_file(_buildable(scene.with_part(replace(old, **_placed(scene, pose_mm_deg, hole)))))
+    written = write_scene_file(_buildable(scene.with_part(replace(old, **_placed(scene, pose_mm_deg, hole))), part))
     return JobResult({"scene_file": str(written), "part": part, "pose_mm_deg": list(pose_mm_deg),
                       "was_mm_deg": list(old.pose_mm_deg)}, f"part {part!r} moved", written_to=written)
 
 
-def _buildable(scene):
-    """``scene`` once it has been built (its parts from the cache, a new part decomposed) and loaded with the
-    robot: an edit that puts a part onto the sample or into the robot's base, or adds a file that is no part, is
-    refused in one line and the scene file stays as it was."""
+def _buildable(scene, part: str):
+    """``scene`` once its edited ``part`` has been built (from the cache, or decomposed) and loaded with the robot
+    and the sample: an edit that puts the part onto the sample or into the robot's base, or adds a file that is
+    no part, is refused in one line and the scene file stays as it was (the other parts were checked when they
+    were placed, and are not built again here)."""
     checked = replace(checked_scene_file(scene), path=scene.path)
-    build_scene(checked, _build_dir(scene, "check"), views=False)
+    alone = replace(checked, parts=(checked.part(part),), keepouts=())
+    build_scene(alone, _build_dir(scene, "check"), views=False)
     return scene
 
 

@@ -33,9 +33,11 @@ magpy = lazy_module("magpylib")
 
 FieldModel = Literal["exact", "dipole"]
 
-# Rotations taking a magpylib cylinder's local z axis onto magnet-frame axes (+90 deg about y, -90 deg about x).
-_Z_TO_X = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
-_Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+# Rotations taking a magpylib cylinder's local z axis onto magnet-frame axes (+90 deg about y, -90 deg about x),
+# to the last bit as scipy's Rotation gives them (its cos 90 deg is 2.2e-16), without importing scipy.spatial here.
+_C = 2.220446049250313e-16
+_Z_TO_X = np.array([[_C, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, _C]])
+_Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, _C, 1.0], [0.0, -1.0, _C]])
 
 
 @dataclass(frozen=True)
