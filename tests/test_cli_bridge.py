@@ -3,33 +3,20 @@ import json
 import signal
 import socket
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from processes import MAGTWIN, free_ports
 
 from bridge.runlog import LOG_NAME, read_records
 
 pytestmark = pytest.mark.slow  # subprocesses, emulators or the rehearsal: not in the quick loop
 
-MAGTWIN = [sys.executable, "-m", "magtwin"]
-
-
-def _free_ports(n):
-    socks = [socket.socket() for _ in range(n)]
-    for s_ in socks:
-        s_.bind(("127.0.0.1", 0))
-    ports = [s_.getsockname()[1] for s_ in socks]
-    for s_ in socks:
-        s_.close()
-    return ports
-
-
 @pytest.mark.parametrize("option", ["--state-port", "--rosbridge-port"])
 def test_emulator_side_port_in_use_is_one_line_without_a_traceback(option):
     with socket.create_server(("127.0.0.1", 0)) as taken:
         port = taken.getsockname()[1]
-        free = dict(zip(("--port", "--state-port", "--rosbridge-port"), _free_ports(3)))
+        free = dict(zip(("--port", "--state-port", "--rosbridge-port"), free_ports(3)))
         free[option] = port
         p = subprocess.run([*MAGTWIN, "emulate", "ned2", *[str(x) for kv in free.items() for x in kv]],
                            capture_output=True, text=True, timeout=60)
@@ -96,7 +83,7 @@ def test_cli_emulators_and_run(twin, plan20, tmp_path, client):
     """magtwin emulate ned2 + magtwin emulate hall + magtwin run, as separate processes, with either client."""
     pytest.importorskip(client)
     plan_path = plan20.save(tmp_path / "plan.json")
-    tcp, state, ros = _free_ports(3)
+    tcp, state, ros = free_ports(3)
     ned2 = subprocess.Popen([*MAGTWIN, "emulate", "ned2", "--port", str(tcp), "--state-port", str(state),
                              "--rosbridge-port", str(ros), "--time-scale", "0"], stdout=subprocess.PIPE, text=True)
     link = tmp_path / "hall-tty"

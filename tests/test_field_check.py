@@ -5,12 +5,12 @@ a magnet the wrong way round in its holder still stops the arm."""
 import os
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from processes import start_magtwin, start_with_ports, stop
 
 from bridge.emulator_hall import HallEmulator
 from bridge.hall import SerialHall, SimHall, steady
@@ -125,28 +125,6 @@ def test_the_calibrated_tolerance_grows_with_the_calibrations_residual(twin, pla
 
 # --- under load, against the emulators (subprocesses, as a lab runs them) -------------------------------------
 
-def _start(args, marker, env):
-    proc = subprocess.Popen([sys.executable, "-m", "magtwin", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=env)
-    line = ""
-    deadline = time.monotonic() + 60
-    while marker not in line:
-        line = proc.stdout.readline()
-        if not line or time.monotonic() > deadline:
-            proc.kill()
-            raise AssertionError(f"magtwin {' '.join(args)} did not start: {line!r}")
-    threading.Thread(target=proc.stdout.read, daemon=True).start()  # keep its pipe drained
-    return proc
-
-
-def _free_port():
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _two_targets(twin):
     from twin.planning.sequence import plan_sequence
     from twin.studies.scan import grid, run_scan
@@ -165,13 +143,14 @@ def test_no_false_alarm_in_20_runs_under_load_and_a_reversed_magnet_still_stops_
     plan3 = _two_targets(twin)
 
     env = dict(os.environ)
-    port, state = _free_port(), _free_port()
     emulators, hogs = [], []
     try:
-        emulators.append(_start(["emulate", "ned2", "--port", str(port), "--state-port", str(state),
-                                 "--rosbridge-port", "0", "--time-scale", "0.05"], "Ned2 emulator", env))
+        ned2, (port, state) = start_with_ports(
+            lambda ports: ["emulate", "ned2", "--port", str(ports[0]), "--state-port", str(ports[1]),
+                           "--rosbridge-port", "0", "--time-scale", "0.05"], 2, "Ned2 emulator", env)
+        emulators.append(ned2)
         hall_args = ["emulate", "hall", "--robot-state", f"127.0.0.1:{state}", "--link", str(tmp_path / "kit")]
-        emulators.append(_start(hall_args, "Hall emulator", env))
+        emulators.append(start_magtwin(hall_args, "Hall emulator", env))
         hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
         outcomes = []
         for k in range(20):
@@ -185,7 +164,7 @@ def test_no_false_alarm_in_20_runs_under_load_and_a_reversed_magnet_still_stops_
                 robot.close()
         assert outcomes == [None] * 20, [o for o in outcomes if o]
         emulators.pop().terminate()
-        emulators.append(_start([*hall_args, "--polarity", "away"], "Hall emulator", env))
+        emulators.append(start_magtwin([*hall_args, "--polarity", "away"], "Hall emulator", env))
         robot = PyNiryoLink("127.0.0.1", port)
         robot.connect()
         hall = SerialHall(str(tmp_path / "kit"))
@@ -196,7 +175,4 @@ def test_no_false_alarm_in_20_runs_under_load_and_a_reversed_magnet_still_stops_
             robot.close()
         assert reversed_magnet.completed == 0 and "confirmed by a second reading" in reversed_magnet.stopped
     finally:
-        for p in hogs + emulators:
-            p.terminate()
-        for p in hogs + emulators:
-            p.wait(timeout=10)
+        stop(hogs + emulators)

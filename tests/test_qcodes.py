@@ -10,6 +10,8 @@ import pytest
 
 qcodes = pytest.importorskip("qcodes")
 
+from processes import free_ports  # noqa: E402
+
 from twin.field.targets import direction  # noqa: E402
 
 
@@ -146,16 +148,10 @@ def test_every_snapshot_is_the_state_after_the_last_set(instruments, tmp_path):
     np.testing.assert_allclose(state()["spherical"], [5e-3, 40.0, 30.0], atol=1e-12)  # refused: unchanged
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def emulated_ned2():
     pytest.importorskip("pyniryo")
-    port, state = _free_port(), _free_port()
+    port, state = free_ports(2)
     proc = subprocess.Popen([sys.executable, "-m", "magtwin", "emulate", "ned2", "--scene", "confocal", "--port",
                              str(port), "--state-port", str(state), "--rosbridge-port", "0", "--time-scale", "0"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

@@ -3,18 +3,17 @@ import re
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from chromium_page import HeadlessChromium, chromium_path
+from processes import MAGTWIN, free_ports
 
 from twin.core.errors import ConfigError
 from twin.model.web_viewer import WebAddress, parse_web_target
 
-MAGTWIN = [sys.executable, "-m", "magtwin"]
 SENSOR_YELLOW = np.array([255, 220, 0])  # the sensor's point in the recording (twin.model.recording)
 
 
@@ -71,15 +70,10 @@ def _sensor_drawn(png: Path) -> int:
     return int((np.abs(view - SENSOR_YELLOW).max(axis=-1) < 45).sum())
 
 
-def _free_port() -> int:
-    with socket.create_server(("127.0.0.1", 0)) as s:
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (.ci/run installs it)")
 def test_a_run_is_served_to_a_browser_and_drawn(plan3, tmp_path):
-    port = _free_port()
+    port = free_ports(1)[0]
     run = subprocess.Popen([*MAGTWIN, "run", str(plan3.save(tmp_path / "plan.json")), "--robot", "sim", "--out",
                             str(tmp_path / "run"), "--rerun", f"web=127.0.0.1:{port}"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -106,7 +100,7 @@ def test_a_run_is_served_to_a_browser_and_drawn(plan3, tmp_path):
 
 @pytest.mark.slow
 def test_the_emulator_prints_its_viewers_url_and_serves_the_page(tmp_path):
-    ports = [_free_port() for _ in range(3)]
+    ports = free_ports(3)
     emu = subprocess.Popen([*MAGTWIN, "emulate", "ned2", "--port", str(ports[0]), "--state-port", str(ports[1]),
                             "--rosbridge-port", "0", "--time-scale", "0", "--rerun", f"web=127.0.0.1:{ports[2]}"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -131,7 +125,7 @@ def test_the_emulator_prints_its_viewers_url_and_serves_the_page(tmp_path):
 def test_the_emulator_with_a_viewer_ends_on_sigterm():
     """Issue 35, item 13: a service manager's SIGTERM ends the emulator and its viewer (it used to keep serving
     until killed)."""
-    ports = [_free_port() for _ in range(3)]
+    ports = free_ports(3)
     emu = subprocess.Popen([*MAGTWIN, "emulate", "ned2", "--port", str(ports[0]), "--state-port", str(ports[1]),
                             "--rosbridge-port", "0", "--time-scale", "0", "--rerun", f"web=127.0.0.1:{ports[2]}"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -156,7 +150,7 @@ def test_the_viewer_magtwin_starts_sends_and_writes_no_analytics(user_home_in_th
         return {p for p in user_home_in_the_run.rglob("*") if "rerun" in str(p.relative_to(user_home_in_the_run))}
 
     before = rerun_files()
-    viewer = WebViewer(WebAddress("127.0.0.1", _free_port()))
+    viewer = WebViewer(WebAddress("127.0.0.1", free_ports(1)[0]))
     try:
         assert viewer.alive()
         time.sleep(1.0)

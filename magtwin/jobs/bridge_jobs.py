@@ -29,14 +29,17 @@ def wait_for_stop(message: str) -> int:
     """Print ``message`` and block until Ctrl-C or SIGTERM (SIGINT is handled here, so an emulator started
     from a script in the background, where SIGINT arrives ignored, still stops on it); the signal that came."""
     stop, came = threading.Event(), {"signal": signal.SIGINT}
-    for sig in (signal.SIGTERM, signal.SIGINT):  # before the message: a signal sent on reading it is not lost
-        signal.signal(sig, lambda number, _frame: (came.update(signal=number), stop.set()))
+    previous = {sig: signal.signal(sig, lambda number, _frame: (came.update(signal=number), stop.set()))
+                for sig in (signal.SIGTERM, signal.SIGINT)}  # before the message: a signal sent on reading it counts
     print(message, flush=True)
     try:
         while not stop.wait(0.2):
             pass
     except KeyboardInterrupt:
         pass
+    finally:
+        for sig, handler in previous.items():  # what comes next (a viewer kept serving) handles its own
+            signal.signal(sig, handler)
     return came["signal"]
 
 

@@ -223,11 +223,11 @@ def serve_until_interrupted() -> None:
     if not _live:
         return
     stream = _announce["stream"] or sys.stdout
+    stopping = {"now": False}  # the handlers first: a Ctrl-C sent on reading the line below is not lost
+    previous = {sig: signal.signal(sig, lambda *_: stopping.update(now=True)) for sig in (signal.SIGINT, signal.SIGTERM)}
     for viewer in _live:
         print(f"rerun web viewer: the finished recording is still served at {viewer.url} until Ctrl-C",
               file=stream, flush=True)
-    stopping = {"now": False}
-    previous = {sig: signal.signal(sig, lambda *_: stopping.update(now=True)) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         while not stopping["now"] and any(v.alive() for v in _live):
             time.sleep(0.2)
