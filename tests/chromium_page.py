@@ -2,7 +2,9 @@
 
 Debian's ``chromium`` with the software rasterizer (SwiftShader) for WebGL; every file it writes (profile, cache,
 crash reports) under the test's own folder; the DevTools port read from the profile (``--remote-debugging-port=0``),
-so two tests never race for one.
+so two tests never race for one. Chromium puts its singleton socket in ``TMPDIR`` and aborts when that path is longer
+than a Unix socket allows (108 bytes): a test's folder under xdist is near that, so the scratch folder is a short one
+pytest makes (``tmp_path_factory.mktemp("cr")``). What chromium printed is kept and quoted if it ends at start.
 """
 from __future__ import annotations
 
@@ -27,8 +29,11 @@ def chromium_path() -> str | None:
 class HeadlessChromium:
     """``with HeadlessChromium(folder) as browser: browser.open(url); browser.screenshot(path)``."""
 
-    def __init__(self, folder: Path):
+    def __init__(self, folder: Path, scratch: Path | None = None):
         self.folder = Path(folder)
+        self.scratch = Path(scratch) if scratch is not None else self.folder
+        if len(str(self.scratch)) + len("/org.chromium.Chromium.XXXXXX/SingletonSocket") >= 108:
+            raise ValueError(f"chromium's scratch folder {self.scratch} is too long for its socket: pass a shorter one")
         self.process = None
         self._ws = None
         self._id = 0
@@ -39,10 +44,12 @@ class HeadlessChromium:
 
         profile = self.folder / "chromium-profile"
         profile.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, "HOME": str(self.folder), "TMPDIR": str(self.folder), "XDG_CONFIG_HOME": str(profile),
+        env = {**os.environ, "HOME": str(self.folder), "TMPDIR": str(self.scratch), "XDG_CONFIG_HOME": str(profile),
                "XDG_CACHE_HOME": str(profile)}
-        self.process = subprocess.Popen([chromium_path(), *FLAGS, f"--user-data-dir={profile}", "about:blank"],
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        self._stderr_path = self.folder / "chromium-stderr.txt"
+        with open(self._stderr_path, "wb") as stderr:
+            self.process = subprocess.Popen([chromium_path(), *FLAGS, f"--user-data-dir={profile}", "about:blank"],
+                                            stdout=subprocess.DEVNULL, stderr=stderr, env=env)
         port = self._devtools_port(profile)
         tabs = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json", timeout=10))
         page = next(t for t in tabs if t["type"] == "page")
@@ -58,7 +65,9 @@ class HeadlessChromium:
             if active.is_file() and active.read_text().strip():
                 return int(active.read_text().split()[0])
             if self.process.poll() is not None:
-                raise RuntimeError(f"chromium ended at start (exit {self.process.returncode})")
+                said = [line for line in self._stderr_path.read_text(errors="replace").splitlines() if line.strip()]
+                fatal = [line for line in said if "FATAL" in line] or said[-3:]
+                raise RuntimeError(f"chromium ended at start (exit {self.process.returncode}): {' | '.join(fatal)}")
             time.sleep(0.1)
         raise TimeoutError("chromium did not open its DevTools port")
 

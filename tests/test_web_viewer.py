@@ -72,7 +72,7 @@ def _sensor_drawn(png: Path) -> int:
 
 @pytest.mark.slow
 @pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (.ci/run installs it)")
-def test_a_run_is_served_to_a_browser_and_drawn(plan3, tmp_path):
+def test_a_run_is_served_to_a_browser_and_drawn(plan3, tmp_path, tmp_path_factory):
     port = free_ports(1)[0]
     run = subprocess.Popen([*MAGTWIN, "run", str(plan3.save(tmp_path / "plan.json")), "--robot", "sim", "--out",
                             str(tmp_path / "run"), "--rerun", f"web=127.0.0.1:{port}"],
@@ -83,7 +83,7 @@ def test_a_run_is_served_to_a_browser_and_drawn(plan3, tmp_path):
         assert "waypoints done" in lines[1] and "still served" in lines[2] and "Ctrl-C" in lines[2], lines
         grpc_port = int(re.search(r"127\.0\.0\.1%3A(\d+)%2Fproxy", url).group(1))
         assert _listening_addresses(port) == {"127.0.0.1"} == _listening_addresses(grpc_port)
-        with HeadlessChromium(tmp_path) as browser:
+        with HeadlessChromium(tmp_path, scratch=tmp_path_factory.mktemp("cr")) as browser:
             browser.open(url)
             shot, deadline = tmp_path / "viewer.png", time.monotonic() + 90
             while time.monotonic() < deadline and not _sensor_drawn(browser.screenshot(shot)) > 20:
