@@ -10,11 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from bridge.hall import HallReading, HallSensor
+from bridge.links.clients import CLIENTS, DEFAULT_CLIENT, DEFAULT_PORTS
 from twin.bench.hall_model import HallModel
 from twin.core.errors import ConfigError
-
-DEFAULT_PORTS = {"pyniryo": 40001, "pyniryo2": 9090}
-CLIENTS = tuple(DEFAULT_PORTS)
 
 
 def host_port(spec: str, default_port: int) -> tuple[str, int]:
@@ -33,7 +31,7 @@ def host_port(spec: str, default_port: int) -> tuple[str, int]:
     return host, value
 
 
-def connect_robot(spec: str = "sim", client: str = "pyniryo", setup=None, *, connect: bool = True,
+def connect_robot(spec: str = "sim", client: str = DEFAULT_CLIENT, setup=None, *, connect: bool = True,
                   joint_noise_rad: float = 0.0, seed: int = 0):
     """A robot link from its name.
 
@@ -67,17 +65,17 @@ def connect_robot(spec: str = "sim", client: str = "pyniryo", setup=None, *, con
     if client not in CLIENTS:
         raise ConfigError(f"client must be one of {', '.join(CLIENTS)}, got {client!r}")
     if spec == "sim":
-        from bridge.sim_robot import SimRobot
+        from bridge.links.sim import SimRobot
 
         robot = SimRobot(setup, joint_noise_rad=joint_noise_rad, seed=seed)
     else:
         host, port = host_port(spec, DEFAULT_PORTS[client])
         if client == "pyniryo2":
-            from bridge.pyniryo2_link import PyNiryo2Link
+            from bridge.links.pyniryo2_link import PyNiryo2Link
 
             robot = PyNiryo2Link(host, port)
         else:
-            from bridge.pyniryo_link import PyNiryoLink
+            from bridge.links.pyniryo_link import PyNiryoLink
 
             robot = PyNiryoLink(host, port)
     if connect:

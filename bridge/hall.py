@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bridge.robot import ConnectionLost
+from bridge.links.robot import ConnectionLost
 from twin.bench.hall_model import LSB_T, SATURATION_T, HallModel
 from twin.core.errors import MagtwinError
 

@@ -10,7 +10,8 @@ import numpy as np
 from twin.bench.ned2 import PLAN_STEP_RAD
 from twin.core.errors import MagtwinError
 from twin.planning.escape import escape_path
-from twin.planning.paths import DEFAULT_PLANNER, densify, plan_path
+from twin.planning.paths import densify, plan_path
+from twin.planning.planners import DEFAULT_PLANNER, SAMPLING_PLANNERS
 
 
 class MotionStopped(MagtwinError):
@@ -57,7 +58,7 @@ PLAN_SEEDS = (0, 1, 2)  # the seeds gated_path tries per planner, in order, unti
 def _attempts(planner: str) -> list[tuple[str, int]]:
     """(planner, seed) in the order ``gated_path`` tries them: the one asked for with each seed, then RRTConnect
     and LBKPIECE1 with each (randomised, so each seed is another path)."""
-    names = [planner] + [p for p in ("RRTConnect", "LBKPIECE1") if p != planner]
+    names = [planner] + [p for p in SAMPLING_PLANNERS if p != planner]
     return [(name, seed) for name in names for seed in PLAN_SEEDS]
 ESCAPE_COMMAND_RAD = 0.05  # the escape's path sent as commands this far apart (the gate checks what is sent)
 

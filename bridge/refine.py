@@ -8,7 +8,7 @@ the sensor, central differences), each joint's step capped at ``MAX_STEP_RAD``: 
 a fraction of a degree, but its gradient is right to a few per cent, which is all a Newton step needs.
 
 It applies where the Hall chip sits at the sample: it measures the field at the sensor point, not at an NV
-elsewhere (the NV's own finish is ``calibration.nv_finish``).
+elsewhere (the NV's own finish is ``calibration.nv.finish``).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calibration.bench_fit import NoiseModel
+from twin.bench.ned2 import JOINT_REPEATABILITY_RAD
 from twin.core.rotations import angle_between
 
 MAX_CORRECTIONS = 3
@@ -24,7 +24,6 @@ MAX_STEP_RAD = 0.02  # per joint and correction: a finish, not a move
 ANGLE_TOL_DEG = 0.05
 MAGNITUDE_TOL_T = 0.005e-3
 HALL_SAMPLES = 64
-JOINT_REPEATABILITY_RAD = NoiseModel().joint_rad  # the Ned2's 0.5 mm RP as joint noise (docs/budget.md 2.3)
 
 
 @dataclass

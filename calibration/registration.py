@@ -26,6 +26,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from twin.core.errors import MagtwinError
+from twin.model.scene_file import Touch
 
 OUTLIER_SIGMAS = 4.0
 MAX_RESIDUAL_RMS_MM = 1.0  # a fit worse than this is not a registration: a wrong feature, or a moved part
@@ -34,21 +35,6 @@ MIN_SPAN_MM = 5.0  # touched points closer to a line than this cannot fix a rota
 
 class RegistrationError(MagtwinError):
     """The touched points cannot register the scene."""
-
-
-@dataclass(frozen=True)
-class Touch:
-    """One touched point: the feature's nominal point and normal (world, m, as the file places it), its kind
-    ("plane" or "point") and the tool tip's measured position (world, m)."""
-
-    feature: str
-    kind: str
-    nominal_m: np.ndarray
-    normal: np.ndarray  # a plane's outward normal, a cylinder's axis (unused for a point)
-    measured_m: np.ndarray
-    radius_m: float = 0.0  # a cylinder's
-    approach: np.ndarray | None = None  # the tool's approach direction (world), for a touch by its flat face
-    face_offsets_m: np.ndarray | None = None  # (K, 3) points of the tool's face relative to the tip (world)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import magtwin
-from calibration.trajectory import calibration_trajectory
+from calibration.bench.trajectory import calibration_trajectory
 from twin.bench.hall_model import HallModel
 
 

@@ -9,7 +9,7 @@ import tempfile
 import numpy as np
 
 import magtwin
-from bridge.emulator_ned2 import Ned2Emulator
+from bridge.emulators.ned2 import Ned2Emulator
 
 setup = magtwin.Setup(scene="confocal")
 twin = magtwin.Twin(setup)

@@ -49,13 +49,14 @@ _check_not_shadowed()
 
 from twin._version import __version__  # noqa: E402
 from twin.core.lazy import lazy_names  # noqa: E402 - after the check above
+from twin.core.moved import moved_modules  # noqa: E402
 
 __getattr__, __dir__, _public = lazy_names(__name__, {
-    "magtwin.instrument": ("VectorMagnet", "FieldResult", "FieldReading", "FieldLimits", "FieldUnreachable",
+    "magtwin.instrument.vector_magnet": ("VectorMagnet", "FieldResult", "FieldReading", "FieldLimits", "FieldUnreachable",
                            "FieldCheckFailed"),
-    "magtwin.rehearsal": ("rehearse", "Rehearsal"),
-    "magtwin.tracking": ("track", "TrackRun", "TrackStep", "steps_from_records"),
-    "magtwin.experiment": ("Experiment", "load_experiment"),
+    "magtwin.workflows.rehearsal": ("rehearse", "Rehearsal"),
+    "magtwin.workflows.tracking": ("track", "TrackRun", "TrackStep", "steps_from_records"),
+    "magtwin.workflows.experiment": ("Experiment", "load_experiment"),
     "twin.model.twin": ("Twin", "TwinState"),
     "twin.bench.setup": ("Setup", "SensorPose", "BasePose", "ArmCorrection"),
     "twin.bench.magnet": ("ToolSpec", "MagnetSpec", "HolderSpec", "MagnetSeat"),
@@ -74,20 +75,45 @@ __getattr__, __dir__, _public = lazy_names(__name__, {
     "twin.core.errors": ("MagtwinError", "ConfigError"),
     "bridge.connect": ("connect_robot", "connect_hall"),
     "bridge.safety": ("SafetyGate", "UnsafeMotion"),
-    "bridge.run": ("execute_plan", "Tolerances", "RunResult"),
+    "bridge.runs.run": ("execute_plan", "Tolerances", "RunResult"),
     "bridge.motion": ("MotionStopped",),
-    "calibration.hall_fit": ("fit_hall", "HallCalibration", "read_hall_data"),
-    "calibration.bench_fit": ("fit_bench", "BenchCalibration", "NoiseModel"),
-    "calibration.optimal_trajectory": ("design_trajectory", "DesignedTrajectory"),
-    "calibration.nv_finish": ("nv_finish", "NVFinish"),
+    "calibration.bench.sensor_fit": ("fit_hall", "HallCalibration", "read_hall_data"),
+    "calibration.bench.fit": ("fit_bench", "BenchCalibration", "NoiseModel"),
+    "calibration.bench.design": ("design_trajectory", "DesignedTrajectory"),
+    "calibration.nv.finish": ("nv_finish", "NVFinish"),
     "calibration.calfile": ("write_calibration", "load_calibration", "apply_calibration"),
-    "calibration.nv": ("transition_frequencies", "lines_for_lab_fields", "simulate_spectrum"),
-    "calibration.odmr_fit": ("fit_resonances", "ResonanceFit"),
-    "calibration.nv_fit": ("fit_nv_axis", "NVFit"),
-    "calibration.nv_tracker": ("AxisTracker",),
-    "calibration.nv_motion": ("RotatingNV",),
-    "calibration.budget": ("error_budget", "ScanPoses"),
-    "calibration.error_sources": ("SOURCES",),
+    "calibration.nv.spin": ("transition_frequencies", "lines_for_lab_fields", "simulate_spectrum"),
+    "calibration.nv.odmr": ("fit_resonances", "ResonanceFit"),
+    "calibration.nv.axis": ("fit_nv_axis", "NVFit"),
+    "calibration.nv.tracker": ("AxisTracker",),
+    "calibration.nv.motion": ("RotatingNV",),
+    "calibration.budget.monte_carlo": ("error_budget", "ScanPoses"),
+    "calibration.budget.sources": ("SOURCES",),
 }, modules={"qcodes": "magtwin.qcodes"})
 __all__ = ["__version__", *_public]
+
+# module paths before 0.3, kept one release (DeprecationWarning; no file at the old path)
+moved_modules(__name__, {
+    "rehearsal": "magtwin.workflows.rehearsal",
+    "rehearse_beyond": "magtwin.workflows.beyond",
+    "session": "magtwin.workflows.session",
+    "tracking": "magtwin.workflows.tracking",
+    "track_bench": "magtwin.workflows.track_bench",
+    "experiment": "magtwin.workflows.experiment",
+    "report": "magtwin.workflows.report",
+    "progress": "magtwin.cli.progress",
+    "cli.twin_cmds": "magtwin.cli.twin",
+    "cli.bridge_cmds": "magtwin.cli.bridge",
+    "cli.calibration_cmds": "magtwin.cli.calibration",
+    "cli.scene_cmds": "magtwin.cli.scene",
+    "cli.place_cmd": "magtwin.cli.place",
+    "cli.sweep_cmd": "magtwin.cli.sweep",
+    "cli.rehearse_cmd": "magtwin.cli.rehearse",
+    "jobs.twin_jobs": "magtwin.jobs.twin",
+    "jobs.bridge_jobs": "magtwin.jobs.bridge",
+    "jobs.calibration_jobs": "magtwin.jobs.calibration",
+    "jobs.scene_jobs": "magtwin.jobs.scene",
+    "jobs.place_job": "magtwin.jobs.place",
+    "jobs.sweep_job": "magtwin.jobs.sweep",
+})
 

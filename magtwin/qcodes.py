@@ -31,7 +31,7 @@ from qcodes.instrument import Instrument
 from qcodes.math_utils import FieldVector
 from qcodes.validators import Anything, Bool, Numbers
 
-from magtwin.instrument import VectorMagnet
+from magtwin.instrument.vector_magnet import VectorMagnet
 
 _SETPOINTS = {"x": ("x",), "y": ("y",), "z": ("z",), "field": ("r",), "theta": ("theta",), "phi": ("phi",),
               "rho": ("rho",), "cartesian": ("x", "y", "z"), "spherical": ("r", "theta", "phi"),

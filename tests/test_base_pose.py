@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from magtwin.jobs import bridge_jobs, twin_jobs
+from magtwin.jobs import bridge as bridge_jobs
+from magtwin.jobs import twin as twin_jobs
 from twin.bench.setup import BasePose, SensorPose, Setup
 from twin.core.assets import scene_path
 from twin.model.assembly import scene_xml
@@ -70,7 +71,7 @@ def test_the_field_at_the_sensor_is_the_same(benches):
 
 
 def test_designs_plans_and_runs_on_the_emulator_agree(benches, tmp_path):
-    from bridge.emulator_ned2 import Ned2Emulator
+    from bridge.emulators.ned2 import Ned2Emulator
 
     outs = []
     for k, setup in enumerate(benches):

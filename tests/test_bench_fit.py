@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calibration.bench_fit import (
+from calibration.bench.design import candidate_poses, design_trajectory
+from calibration.bench.fit import (
     BY_NAME,
     BenchModel,
     NoiseModel,
@@ -19,9 +20,8 @@ from calibration.bench_fit import (
     nominal_values,
     parameters_for,
 )
+from calibration.bench.trajectory import calibration_trajectory
 from calibration.calfile import apply_calibration, load_calibration, write_calibration
-from calibration.optimal_trajectory import candidate_poses, design_trajectory
-from calibration.trajectory import calibration_trajectory
 from twin.bench.magnet import MagnetSpec, ToolSpec
 from twin.bench.setup import Setup
 from twin.core.rotations import angle_between

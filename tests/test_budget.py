@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calibration.bench_model import Belief, BenchKinematics, SimulatedBench, tilted_sources
-from calibration.budget import ScanPoses, monte_carlo
-from calibration.error_sources import SOURCES, BenchDraw, _tilt, check_values, only
-from calibration.hall_fit import fit_frame_offsets
+from calibration.bench.model import Belief, BenchKinematics, SimulatedBench, tilted_sources
+from calibration.bench.sensor_fit import fit_frame_offsets
+from calibration.budget.monte_carlo import ScanPoses, monte_carlo
+from calibration.budget.sources import SOURCES, BenchDraw, _tilt, check_values, only
 from twin.bench.setup import Setup
 from twin.core.rotations import angle_between
 from twin.model.twin import Twin

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from calibration.nv import lines_for_lab_fields
+from calibration.nv.spin import lines_for_lab_fields
 from twin.field.targets import direction
 
 pytestmark = pytest.mark.slow  # every test runs the command line in a subprocess

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from processes import MAGTWIN, free_ports
 
-from bridge.runlog import LOG_NAME, read_records
+from bridge.runs.log import LOG_NAME, read_records
 
 pytestmark = pytest.mark.slow  # subprocesses, emulators or the rehearsal: not in the quick loop
 
@@ -68,7 +68,7 @@ def test_run_against_a_silent_peer_gives_up_with_one_line(plan3, tmp_path, clien
 def test_run_aimed_at_the_emulators_state_port_ends_with_one_line(plan3, tmp_path, client):
     """The joint-state port speaks another protocol: the run says so and exits (it used to hang after its line)."""
     pytest.importorskip(client)
-    from bridge.emulator_ned2 import Ned2Emulator
+    from bridge.emulators.ned2 import Ned2Emulator
 
     with Ned2Emulator(port=0, state_port=0, time_scale=0) as emu:
         p = subprocess.run([*MAGTWIN, "run", str(plan3.save(tmp_path / "plan.json")), "--robot",

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from bridge.emulator_ned2 import Ned2Emulator, emulator_command, recv_message, send_message
+from bridge.emulators.ned2 import Ned2Emulator, emulator_command, recv_message, send_message
 
 pytestmark = pytest.mark.slow  # subprocesses, emulators or the rehearsal: not in the quick loop
 
@@ -41,7 +41,7 @@ def _packet(obj_or_bytes) -> bytes:
 
 def _pyniryo_still_works(emu):
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
+    from bridge.links.pyniryo_link import PyNiryoLink
 
     link = PyNiryoLink("127.0.0.1", emu.port, call_timeout_s=5, connect_timeout_s=5)
     link.connect()
@@ -93,7 +93,7 @@ def test_hundreds_of_idle_connections_never_stop_the_server(emulator, monkeypatc
     """Issue 35, item 13: ~900 idle connections held open killed the accept thread ("can't start new thread") for
     good. At most MAX_CLIENTS are served at once, the longest idle ones make room, and a thread that cannot start
     costs only its own connection."""
-    from bridge.emulator_ned2 import MAX_CLIENTS
+    from bridge.emulators.ned2 import MAX_CLIENTS
 
     idle = [socket.create_connection(("127.0.0.1", emulator.port), timeout=5) for _ in range(3 * MAX_CLIENTS)]
     try:
@@ -187,7 +187,7 @@ def test_nan_or_out_of_range_joints_are_refused_in_learning_mode(emulator):
 def test_the_state_port_survives_clients_that_vanish(emulator):
     for _ in range(3):
         socket.create_connection(("127.0.0.1", emulator.state_port), timeout=5).close()
-    from bridge.emulator_ned2 import read_state
+    from bridge.emulators.ned2 import read_state
 
     assert len(read_state("127.0.0.1", emulator.state_port)["joints"]) == 6
 

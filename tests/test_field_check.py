@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from processes import start_magtwin, start_with_ports, stop
 
-from bridge.emulator_hall import HallEmulator
+from bridge.emulators.hall import HallEmulator
 from bridge.hall import SerialHall, SimHall, steady
-from bridge.robot import RobotLink, at_rest
-from bridge.run import Tolerances, execute_plan, field_tolerance_T
-from bridge.runlog import LOG_NAME, read_records
-from bridge.sim_robot import SimRobot
+from bridge.links.robot import RobotLink, at_rest
+from bridge.links.sim import SimRobot
+from bridge.runs.log import LOG_NAME, read_records
+from bridge.runs.run import Tolerances, execute_plan, field_tolerance_T
 from twin import Twin
 from twin.bench.hall_model import HallModel
 from twin.bench.setup import SensorPose
@@ -138,7 +138,7 @@ def test_no_false_alarm_in_20_runs_under_load_and_a_reversed_magnet_still_stops_
     """The issue's case, shortened in time, not in kind: a finished two-target plan run 20 times against the
     emulated Ned2 (at a twentieth of real time) and kit, with a busy process per core beside them."""
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
+    from bridge.links.pyniryo_link import PyNiryoLink
 
     plan3 = _two_targets(twin)
 

@@ -197,7 +197,7 @@ def test_without_a_compiler_everything_runs_on_the_python_path(tmp_path):
 
 
 def test_the_sim_arm_reads_the_plugin_sensor_the_twin_predicts():
-    from bridge.sim_robot import SimRobot
+    from bridge.links.sim import SimRobot
     from twin import Twin
 
     robot, twin = SimRobot(), Twin()

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from bridge.hall import SimHall
-from bridge.run import Tolerances, execute_plan
-from bridge.runlog import read_records
-from bridge.sim_robot import SimRobot
-from calibration.nv_finish import nv_finish
-from calibration.nv_workflow import NVExperiment
+from bridge.links.sim import SimRobot
+from bridge.runs.log import read_records
+from bridge.runs.run import Tolerances, execute_plan
+from calibration.nv.finish import nv_finish
+from calibration.nv.workflow import NVExperiment
 from twin.bench.hall_model import HallModel
 from twin.bench.magnet import MagnetSeat
 from twin.bench.setup import Setup

@@ -169,7 +169,7 @@ EXPERIMENT_TABLES = {"experiment": ["name", "seed", "scene", "kind"], "bench": [
 @fuzz(600)
 @given(doc=toml_docs(EXPERIMENT_TABLES))
 def test_experiment_files(tmp_path_factory, doc):
-    from magtwin.experiment import load_experiment
+    from magtwin.workflows.experiment import load_experiment
 
     _accepted(tmp_path_factory, "e.toml", doc, load_experiment)
 
@@ -241,7 +241,7 @@ def test_plan_files(tmp_path_factory, data):
 @given(lines=st.lists(st.one_of(raw_bytes, json_values.map(lambda v: json.dumps(v).encode())), max_size=6),
        torn=st.booleans())
 def test_run_logs(tmp_path_factory, lines, torn):
-    from bridge.runlog import check_resumable, completed_waypoints, read_records
+    from bridge.runs.log import check_resumable, completed_waypoints, read_records
 
     path = tmp_path_factory.mktemp("log") / "run.jsonl"
     path.write_bytes(b"\n".join(lines) + (b"" if torn else b"\n"))
@@ -270,7 +270,7 @@ def test_serial_line_parser(line):
 
 @pytest.fixture(scope="module")
 def emulator():
-    from bridge.emulator_ned2 import Ned2Emulator
+    from bridge.emulators.ned2 import Ned2Emulator
 
     with Ned2Emulator(port=0, time_scale=0, fault_injection=True) as emu:
         yield emu
@@ -329,8 +329,8 @@ class _FakeSocket:
 
 @pytest.fixture(scope="module")
 def rosbridge():
-    from bridge.emulator_rosbridge import RosbridgeEmulator
-    from bridge.sim_robot import SimRobot
+    from bridge.emulators.rosbridge import RosbridgeEmulator
+    from bridge.links.sim import SimRobot
 
     return RosbridgeEmulator(SimRobot(), port=0)
 

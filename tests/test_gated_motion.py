@@ -5,9 +5,9 @@ gate passes is passed over for the next candidate, said in the log. Reproduced o
 import numpy as np
 import pytest
 
+from bridge.links.sim import SimRobot
 from bridge.motion import PathRefused, _attempts, gated_path, send_smooth
 from bridge.safety import SafetyGate
-from bridge.sim_robot import SimRobot
 from twin import Setup, Twin
 
 # The refit baseline's move "to field 102" of the 600 s track: from the arm's pose after field 101 to the designed
@@ -85,7 +85,7 @@ class RefusedFirst:
 
 
 def test_a_candidate_without_a_gated_path_is_passed_over_and_said():
-    from magtwin.tracking import set_first_reachable
+    from magtwin.workflows.tracking import set_first_reachable
 
     magnet, skipped = RefusedFirst(), []
     B = set_first_reachable(magnet, [np.array([0, 0, 1.0])], [20e-3, 10e-3], skipped)

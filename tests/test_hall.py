@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from bridge.connect import CalibratedHall, connect_hall
-from bridge.emulator_hall import HallEmulator, check_link_path
+from bridge.emulators.hall import HallEmulator, check_link_path
 from bridge.hall import HallReading, HallSensor, LineParser, SerialHall, SimHall
-from bridge.sim_robot import SimRobot
+from bridge.links.sim import SimRobot
 from twin.bench.hall_model import HallModel
 from twin.core.errors import ConfigError
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from calibration.bench.sensor_fit import fit_hall, predicted_sigmas
+from calibration.bench.trajectory import calibration_trajectory
 from calibration.calfile import apply_calibration, load_calibration, write_calibration
 from calibration.errors import DataError
-from calibration.hall_fit import fit_hall, predicted_sigmas
-from calibration.trajectory import calibration_trajectory
 from twin import SensorPose, Setup, ToolSpec, Twin
 from twin.bench.hall_model import HallModel
 from twin.bench.magnet import MagnetSpec
@@ -181,7 +181,7 @@ def test_copies_of_one_pose_or_two_poses_write_no_calibration(twin, tmp_path):
     """Copies of one pose (the adversarial run had 74, and 20; 12 here), or two poses, hold too little to calibrate
     anything: both models refuse in one line and no file is written (issue 35, item 14)."""
     from calibration.errors import DataError
-    from magtwin.jobs.calibration_jobs import calibrate_fit
+    from magtwin.jobs.calibration import calibrate_fit
 
     q = np.array([0.1, 0.3, -0.6, 0.2, -0.9, 0.4])
     for poses, says in (([q] * 12, "1 distinct pose"), ([q, q + 0.05] * 10, "2 distinct pose")):
@@ -201,7 +201,7 @@ def test_random_readings_are_refused_within_seconds_and_a_perfect_bench_is_said(
     import time
 
     from calibration.errors import DataError
-    from magtwin.jobs.calibration_jobs import calibrate_fit
+    from magtwin.jobs.calibration import calibrate_fit
 
     Q = rng.uniform(-0.8, 0.8, (40, 6)) * [1, 0.5, 0.5, 1, 1, 1] + [0, 0.2, -0.5, 0, 0, 0]
     data = tmp_path / "random.csv"
@@ -257,7 +257,7 @@ def test_a_calibration_file_with_impossible_values_does_not_load(bench, tmp_path
     import re
 
     nominal, _, Q, b = bench
-    from calibration.bench_fit import fit_bench
+    from calibration.bench.fit import fit_bench
 
     path = write_calibration(tmp_path / "cal.toml", nominal, fit_bench(nominal, Q, b), source="synthetic")
     text = path.read_text()

@@ -104,7 +104,7 @@ def test_parts_that_would_crash_stall_or_block_the_build_are_one_line_within_sec
 
 
 def test_edits_that_put_a_part_on_the_sample_or_into_the_base_change_nothing(home):
-    from magtwin.jobs.scene_jobs import scene_add, scene_move
+    from magtwin.jobs.scene import scene_add, scene_move
 
     path = _scene(home)
     before = path.read_text()
@@ -119,7 +119,7 @@ def test_edits_that_put_a_part_on_the_sample_or_into_the_base_change_nothing(hom
 
 
 def test_a_forged_or_outdated_registration_is_not_accepted(home):
-    from magtwin.jobs.scene_jobs import scene_accept
+    from magtwin.jobs.scene import scene_accept
     from twin.model.scene_file import geometry_digest
 
     path = _scene(home)
@@ -135,8 +135,8 @@ def test_a_forged_or_outdated_registration_is_not_accepted(home):
 
 
 def test_a_feature_in_the_air_is_refused_before_the_arm_moves(home):
-    from bridge.touch import TouchError
-    from magtwin.jobs.scene_jobs import scene_register
+    from bridge.runs.touch import TouchError
+    from magtwin.jobs.scene import scene_register
 
     extra = "".join(f'\n  [[part.feature]]\n  name = "f{k}"\n  kind = "point"\n  point_mm = [{x}, 0, 38]\n'
                     for k, x in enumerate((0, 10, -10)))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import magtwin
-from bridge.runlog import read_records
+from bridge.runs.log import read_records
 from twin.bench.hall_model import HallModel
 from twin.field.targets import direction
 
@@ -95,7 +95,7 @@ def test_a_background_move_can_be_waited_for(magnet):
 def test_stop_from_another_thread_ends_a_move_safely(tmp_path):
     """A real-time simulated arm, stopped from a second thread half-way: the move ends with MotionStopped, the
     arm holds short of the target, the log says why, and the magnet takes the next request."""
-    from bridge.sim_robot import SimRobot
+    from bridge.links.sim import SimRobot
     from twin import Setup
 
     robot = SimRobot(Setup(scene="confocal"), time_scale=1.0)
@@ -181,7 +181,7 @@ def test_get_field_and_set_nv_axis_refuse_nonsense_and_never_give_nan(magnet):
 def test_close_while_another_thread_sets_a_field_stops_it_first(tmp_path):
     """``close()`` during a ``set_field`` in another thread: that thread gets a stop, never 'I/O operation on
     closed file', and the log ends with the stop before the close."""
-    from bridge.sim_robot import SimRobot
+    from bridge.links.sim import SimRobot
     from twin import Setup
 
     robot = SimRobot(Setup(scene="confocal"), time_scale=1.0)

@@ -1,5 +1,5 @@
-"""The import graph of our packages: layers only import downwards (twin < calibration < bridge < magtwin), no two
-files import each other through any chain, and ``import magtwin`` with its public names loads no heavy library.
+"""The import graph of our packages: layers only import downwards (twin at the bottom; calibration and bridge
+siblings on it, neither importing the other; magtwin on top), no two files import each other through any chain, and ``import magtwin`` with its public names loads no heavy library.
 
 Every import statement counts, at module level or inside a function; ``from package import name`` counts as an
 import of ``package.name`` when that is a module of ours, else of the package."""
@@ -13,6 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ["twin", "calibration", "bridge", "magtwin"]
+FLOOR = {"twin": 0, "calibration": 1, "bridge": 1, "magtwin": 2}  # calibration and bridge share a floor
 # twin's wings, ground floor first: each imports only the wings before it in this list (twin/__init__.py)
 WINGS = ["core", "bench", "field", "model", "kinematics", "planning", "design", "studies", "placement"]
 
@@ -56,13 +57,25 @@ def graph():
     return {name: _imports(name, path, modules) for name, path in modules.items()}
 
 
-def _layer(module: str) -> int:
-    return LAYERS.index(module.split(".")[0])
+def _package(module: str) -> str:
+    return module.split(".")[0]
 
 
-def test_no_upward_import(graph):
-    upward = [f"{a} imports {b}" for a, deps in graph.items() for b in deps if _layer(b) > _layer(a)]
-    assert not upward, "layers are twin < calibration < bridge < magtwin:\n" + "\n".join(sorted(upward))
+def test_no_upward_or_sideways_import(graph):
+    wrong = [f"{a} imports {b}" for a, deps in graph.items() for b in deps if _package(a) != _package(b)
+             and FLOOR[_package(b)] >= FLOOR[_package(a)]]
+    assert not wrong, "floors are twin < calibration | bridge < magtwin:\n" + "\n".join(sorted(wrong))
+
+
+@pytest.mark.parametrize("package", ["bridge", "calibration"])
+def test_bridge_and_calibration_keep_six_modules_at_the_top_and_say_what_their_subpackages_hold(package):
+    top = sorted(p.name for p in (ROOT / package).glob("*.py") if p.name != "__init__.py")
+    assert len(top) <= 6, top
+    for sub in sorted(p for p in (ROOT / package).iterdir() if (p / "__init__.py").is_file()):
+        doc = ast.get_docstring(ast.parse((sub / "__init__.py").read_text()))
+        modules = sorted(m.stem for m in sub.glob("*.py") if m.name != "__init__.py")
+        missing = [m for m in modules if f"``{m}``" not in (doc or "")]
+        assert not missing, f"{package}/{sub.name}/__init__.py does not name {missing}"
 
 
 def _wing(module: str) -> int | None:

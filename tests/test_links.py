@@ -7,13 +7,13 @@ import time
 import numpy as np
 import pytest
 
-from bridge.emulator_hall import HallEmulator
-from bridge.emulator_ned2 import Ned2Emulator
+from bridge.emulators.hall import HallEmulator
+from bridge.emulators.ned2 import Ned2Emulator
 from bridge.hall import SerialHall, SimHall
-from bridge.robot import ConnectionLost, RobotError, parse_bool
-from bridge.run import execute_plan
-from bridge.runlog import LOG_NAME, read_records
-from bridge.sim_robot import SimRobot
+from bridge.links.robot import ConnectionLost, RobotError, parse_bool
+from bridge.links.sim import SimRobot
+from bridge.runs.log import LOG_NAME, read_records
+from bridge.runs.run import execute_plan
 
 pytestmark = pytest.mark.slow  # subprocesses, emulators or the rehearsal: not in the quick loop
 
@@ -29,18 +29,18 @@ def _link(kind, emu=None, rosbridge=None):
         return SimRobot()
     if kind == "pyniryo2":
         pytest.importorskip("pyniryo2")
-        from bridge.pyniryo2_link import PyNiryo2Link
+        from bridge.links.pyniryo2_link import PyNiryo2Link
 
         return PyNiryo2Link("127.0.0.1", rosbridge.port)
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
+    from bridge.links.pyniryo_link import PyNiryoLink
 
     return PyNiryoLink("127.0.0.1", emu.port, call_timeout_s=5)
 
 
 @pytest.mark.parametrize("kind", ["sim", "pyniryo", "pyniryo2"])
 def test_backend_suite(kind, emulator):
-    from bridge.emulator_rosbridge import RosbridgeEmulator
+    from bridge.emulators.rosbridge import RosbridgeEmulator
 
     rosbridge = RosbridgeEmulator(emulator.sim, port=0).start() if kind == "pyniryo2" else None
     link = _link(kind, emulator, rosbridge)
@@ -81,7 +81,7 @@ def test_sim_backend_takes_realistic_time_and_reports_holding_torque():
 
 def test_run_20_waypoints_with_pyniryo_and_serial_hall(twin, plan20, emulator, tmp_path):
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
+    from bridge.links.pyniryo_link import PyNiryoLink
 
     with HallEmulator(twin, emulator.sim.joints, rate_hz=400) as hall_emu:
         link = PyNiryoLink("127.0.0.1", emulator.port)
@@ -110,7 +110,7 @@ def test_run_20_waypoints_with_pyniryo_and_serial_hall(twin, plan20, emulator, t
 
 def test_faults_stop_safely_and_resume_completes(twin, plan20, tmp_path):
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
+    from bridge.links.pyniryo_link import PyNiryoLink
 
     # 1) the collision flag rises mid-run
     with Ned2Emulator(port=0, time_scale=0) as emu:
@@ -188,7 +188,7 @@ class NaNJoints(Ned2Emulator):
 
 def test_an_arm_reporting_nan_joints_stops_the_run_safely(twin, plan3, tmp_path):
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
+    from bridge.links.pyniryo_link import PyNiryoLink
 
     with NaNJoints(port=0, time_scale=0) as emu:
         link = PyNiryoLink("127.0.0.1", emu.port)
@@ -224,7 +224,7 @@ class SilentPeer:
 
 def test_a_peer_that_never_answers_is_given_up_on(tmp_path):
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
+    from bridge.links.pyniryo_link import PyNiryoLink
 
     peer = SilentPeer()
     outcome = []

@@ -41,7 +41,7 @@ def test_a_catalogue_with_two_magnets_of_one_name(tmp_path):
 
 
 def test_an_error_source_set_twice():
-    from magtwin.cli.calibration_cmds import source_values
+    from magtwin.cli.calibration import source_values
 
     with pytest.raises(ConfigError, match="gives hall_noise twice"):
         source_values(["hall_noise=0.1", "hall_noise=0.2"])
@@ -58,7 +58,7 @@ def test_ik_targets_in_metres_where_millimetres_belong(tmp_path):
 
 
 def test_an_experiment_with_another_kinds_table(tmp_path):
-    from magtwin.experiment import load_experiment
+    from magtwin.workflows.experiment import load_experiment
 
     mixed = _write(tmp_path / "e.toml", '[experiment]\nkind = "session"\n[track]\nduration_s = 60\n')
     with pytest.raises(ConfigError, match="kind = 'session', but the file has a \\[track\\] table"):
@@ -73,7 +73,7 @@ def test_a_recording_to_a_place_nothing_can_be_written_is_refused_before_the_wor
 
 
 def test_teach_takes_only_enter_and_q_and_binary_input_ends_it():
-    from magtwin.jobs.bridge_jobs import teach_commands
+    from magtwin.jobs.bridge import teach_commands
 
     assert list(teach_commands([b"\n", b"  \n", b"Q\n"])) == ["", "", "q"]
     note, *rest = list(teach_commands([b"record please\n"]))

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from calibration.nv import (
+from calibration.nv.odmr import fit_resonances
+from calibration.nv.spin import (
     PAPER_D_HZ,
     PAPER_PI_HZ,
     contrast,
@@ -13,7 +14,6 @@ from calibration.nv import (
     simulate_spectrum,
     transition_frequencies,
 )
-from calibration.odmr_fit import fit_resonances
 
 
 def random_fields(rng, n, lo=5e-3, hi=80e-3):

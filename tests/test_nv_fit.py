@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from calibration.errors import DataError
-from calibration.nv import PAPER_PI_HZ, lines_for_lab_fields
-from calibration.nv_fit import angular_error, fit_nv_axis
+from calibration.nv.axis import angular_error, fit_nv_axis
+from calibration.nv.spin import PAPER_PI_HZ, lines_for_lab_fields
 from twin.field.targets import direction
 
 

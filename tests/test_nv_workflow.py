@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from calibration.nv_workflow import NVExperiment, run_adaptive
+from calibration.nv.workflow import NVExperiment, run_adaptive
 from twin import Setup, Twin
 from twin.design import FieldDesigner
 from twin.field.targets import direction

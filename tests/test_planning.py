@@ -196,7 +196,7 @@ def test_the_least_time_order_is_never_longer_than_the_given_one_and_exact_when_
 
 
 def test_an_octant_plan_in_tour_order_visits_the_same_targets_in_less_arm_time(tmp_path):
-    from magtwin.jobs.twin_jobs import plan
+    from magtwin.jobs.twin import plan
     from twin.planning.plans import Plan
 
     made = {}

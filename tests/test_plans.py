@@ -189,7 +189,7 @@ def test_a_plan_carries_the_setup_it_was_made_for_and_run_uses_it(tmp_path):
     """Issue 35, item 3: ``magtwin design --scene confocal`` then ``magtwin run plan.json --robot sim`` (no setup
     options) runs on the confocal scene; an option that contradicts the plan names what to give instead."""
     from calibration.calfile import setup_from_options
-    from magtwin.jobs.bridge_jobs import run
+    from magtwin.jobs.bridge import run
     from twin.bench.setup_file import SetupOptions
 
     twin = Twin(setup_from_options(SetupOptions(scene="confocal", margin_mm=6)))

@@ -31,7 +31,7 @@ def test_the_numbers_the_readme_and_the_docs_quote_are_a_fresh_run_s(rehearsal):
     and the README's and the tutorial's numbers are that file's: when a change moves them, rerun the script."""
     import importlib.util
 
-    from magtwin.report import headline, headline_markdown
+    from magtwin.workflows.report import headline, headline_markdown
 
     _, s, _ = rehearsal
     record = json.loads((ROOT / "docs" / "figures" / "rehearsal.json").read_text())
@@ -69,7 +69,7 @@ def test_summary_shows_every_stage(rehearsal):
 
 
 def test_the_ideal_bench_is_an_option():
-    from magtwin.experiment import load_experiment
+    from magtwin.workflows.experiment import load_experiment
 
     exp = load_experiment(bench="ideal")
     assert exp.bench.kind == "ideal" and load_experiment().bench.kind == "real"

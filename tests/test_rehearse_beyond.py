@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from magtwin.experiment import load_experiment
+from magtwin.workflows.experiment import load_experiment
 from twin.core.assets import asset
 from twin.core.errors import ConfigError
 

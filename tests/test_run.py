@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from bridge.hall import HallReading, SimHall
-from bridge.run import execute_plan
-from bridge.runlog import LOG_NAME, RunLogError, read_records
+from bridge.links.sim import SimRobot
+from bridge.runs.log import LOG_NAME, RunLogError, read_records
+from bridge.runs.run import execute_plan
 from bridge.safety import UnsafeMotion
-from bridge.sim_robot import SimRobot
 from twin.core.errors import MagtwinError
 from twin.planning.plans import Plan
 
@@ -231,7 +231,7 @@ def test_the_whole_plan_is_checked_once_before_connecting_and_reports_progress(p
     """A plan of 10 000 waypoints takes seconds to check: the run job checks it before it connects and once only,
     with a bar that counts the segments."""
     from bridge.safety import SafetyGate
-    from magtwin.jobs import bridge_jobs
+    from magtwin.jobs import bridge as bridge_jobs
 
     calls, reports = [], []
     original = SafetyGate.check_plan

@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from bridge.runlog import RunLog, RunLogError, completed_waypoints, read_records
+from bridge.runs.log import RunLog, RunLogError, completed_waypoints, read_records
 
 
 def test_runlog_ignores_a_torn_last_line(tmp_path):
@@ -54,7 +54,7 @@ def test_garbage_at_the_end_ends_the_records_and_inside_is_reported(tmp_path):
 ])
 def test_waypoint_records_with_missing_keys_or_strings_are_named_not_dropped(tmp_path, record, says):
     """runlog summary/csv used to skip such records, reporting 'no waypoint in the log'."""
-    from bridge.runlog import RunLogError, waypoint_records
+    from bridge.runs.log import RunLogError, waypoint_records
 
     (tmp_path / "run.jsonl").write_text('{"type":"start"}\n' + record + "\n")
     with pytest.raises(RunLogError, match=f"record 2 \\(a waypoint\\) {re.escape(says)}"):

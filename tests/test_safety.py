@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from bridge.hall import SimHall
-from bridge.run import execute_plan
-from bridge.runlog import LOG_NAME
+from bridge.links.sim import SimRobot
+from bridge.runs.log import LOG_NAME
+from bridge.runs.run import execute_plan
 from bridge.safety import SafetyGate, UnsafeMotion
-from bridge.sim_robot import SimRobot
 from twin.bench.ned2 import (
     DENSE_STEP_RAD,
     GATE_LIMIT_MARGIN_RAD,

@@ -285,7 +285,7 @@ def test_register_on_the_simulated_arm_finds_a_10_mm_3_deg_shift(home):
 @pytest.mark.slow
 def test_register_write_moves_the_file_and_the_design_is_free_in_the_true_scene(home):
     """A registered scene file, rebuilt, puts the octant's poses where the true apparatus lets them be."""
-    from magtwin.jobs.scene_jobs import scene_register
+    from magtwin.jobs.scene import scene_register
 
     path = home / "confocal.toml"
     path.write_text(asset("scenes", "confocal.toml").read_text().replace('file = "confocal/',
@@ -312,8 +312,8 @@ def test_register_write_moves_the_file_and_the_design_is_free_in_the_true_scene(
 def test_register_through_pyniryo_on_the_emulated_arm(home):
     """The same touches through Niryo's own client, the emulator's arm standing in the true apparatus."""
     pytest.importorskip("pyniryo")
-    from bridge.emulator_ned2 import Ned2Emulator
-    from magtwin.jobs.scene_jobs import scene_register
+    from bridge.emulators.ned2 import Ned2Emulator
+    from magtwin.jobs.scene import scene_register
 
     scene = read_scene_file(asset("scenes", "confocal.toml"))
     C = correction_matrix([0, 0, 3.0], [-0.008, 0.006, 0.0], np.array(scene.sample_mm) * 1e-3)
@@ -396,9 +396,9 @@ def test_hand_guided_registration_writes_the_file_and_accept_clears_the_margin(h
     """The real arm's way, on the emulator: for each touch the "user" (this test) guides the tip onto the true
     apparatus in learning mode and presses Enter; --write moves the file, scene accept drops the margin."""
     pytest.importorskip("pyniryo")
-    from bridge.emulator_ned2 import Ned2Emulator
-    from bridge.touch import HandGuided, tip_offset_m
-    from magtwin.jobs.scene_jobs import scene_accept, scene_register
+    from bridge.emulators.ned2 import Ned2Emulator
+    from bridge.runs.touch import HandGuided, tip_offset_m
+    from magtwin.jobs.scene import scene_accept, scene_register
     from twin.kinematics.pose_ik import PoseIK
 
     path = home / "confocal.toml"
@@ -447,7 +447,7 @@ pose_mm_deg = [0, 0, 0, 0, 0, 45]
 """)
     scene = read_scene_file(path)
     assert scene.part("post").pose_mm_deg == (300, 50, 12.7, 0, 0, 45)
-    from magtwin.jobs.scene_jobs import scene_move
+    from magtwin.jobs.scene import scene_move
 
     scene_move(path, part="post", pose_mm_deg=[0, 0, 0, 0, 0, 0], hole=[5, 6])
     text = path.read_text()
@@ -463,9 +463,9 @@ pose_mm_deg = [0, 0, 0, 0, 0, 45]
 def test_edits_and_builds_never_damage_what_is_there(home):
     """A bad edit leaves the scene file as it was; a missing part file is refused; a build does not write over
     a folder's files that no magtwin build made; a hand-guided touch with no one at the keyboard stops in one line."""
-    from bridge.sim_robot import SimRobot
-    from bridge.touch import HandGuided, TouchAborted, touch_targets
-    from magtwin.jobs.scene_jobs import scene_add, scene_move
+    from bridge.links.sim import SimRobot
+    from bridge.runs.touch import HandGuided, TouchAborted, touch_targets
+    from magtwin.jobs.scene import scene_add, scene_move
     from twin.core.errors import ConfigError
 
     path = _five_part_scene(home)

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from magtwin.session import CONE_TARGET_RAD, REQUIREMENT_RAD, hidden_axes, load_session
+from magtwin.workflows.session import CONE_TARGET_RAD, REQUIREMENT_RAD, hidden_axes, load_session
 from twin.core.errors import ConfigError
 from twin.planning.tour import best_order
 from twin.planning.tour import tour_seconds as order_motion_s

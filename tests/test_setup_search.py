@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from magtwin.jobs import twin_jobs
-from magtwin.jobs.place_job import place
+from magtwin.jobs import twin as twin_jobs
+from magtwin.jobs.place import place
 from twin.bench.setup import BasePose, Setup
 from twin.core.errors import ConfigError
 from twin.model.twin import Twin
@@ -109,20 +109,20 @@ def test_the_refinement_moves_come_from_the_seed_and_stay_in_the_region():
 
 
 def test_the_screen_designs_with_axis_and_field_ik_and_the_final_with_the_whole_auto():
-    from magtwin.jobs.place_job import place_spec
-    from twin.design.auto import ORDER
-    from twin.placement.search import SCREEN_ORDER, _task
+    from magtwin.jobs.place import place_spec
+    from twin.design.methods import ORDER, QUICK_ORDER
+    from twin.placement.search import _task
 
     spec = place_spec(Setup(scene="confocal"), default_catalogue()[:1], **{k: v for k, v in SMALL.items()
                                                                          if k != "region_mm"})
     magnet = spec.magnets[0]
-    assert _task(spec, (0.1, 0.0), 0.0, magnet, "screen", spec.screen_grid).design_order == SCREEN_ORDER
+    assert _task(spec, (0.1, 0.0), 0.0, magnet, "screen", spec.screen_grid).design_order == QUICK_ORDER
     assert _task(spec, (0.1, 0.0), 0.0, magnet, "final", spec.final_grid).design_order == ORDER
     assert place_spec(Setup(scene="confocal"), [magnet], screen="full").screen_order == ORDER
     # fewer methods never cover more: what the quick screen covers, the whole auto covers by the same method
     setup = Setup(scene="confocal", base=BasePose((0.05, -0.05), 0.1))
     quick, whole = (evaluate_setup(SetupTask(setup, "default", (20e-3,), *_grid("octant", 45), keep_grids=True,
-                                             design_order=order)) for order in (SCREEN_ORDER, ORDER))
+                                             design_order=order)) for order in (QUICK_ORDER, ORDER))
     assert 0 < quick.coverage <= whole.coverage
     for a, b in zip(quick.grids[0].points, whole.grids[0].points):
         if a.covered(a.chosen):
@@ -131,7 +131,7 @@ def test_the_screen_designs_with_axis_and_field_ik_and_the_final_with_the_whole_
 
 def test_a_tie_with_the_setup_as_given_keeps_it_and_says_so():
     """Moving the robot and buying a magnet for +0.0 points is no recommendation."""
-    from magtwin.jobs.place_job import _why
+    from magtwin.jobs.place import _why
     from twin.placement.score import SetupScore
     from twin.placement.search import PlaceResult
 
@@ -198,7 +198,7 @@ def test_a_dask_cluster_that_loses_a_worker_gives_the_local_result(local_run, ca
                     killed.append(pids[0])
             return tick
 
-        from magtwin.jobs.place_job import place_spec
+        from magtwin.jobs.place import place_spec
         from twin.placement.search import search
 
         spec = place_spec(Setup(scene="confocal"), read_catalogue(catalogue), **SMALL)

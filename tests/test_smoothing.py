@@ -6,8 +6,8 @@ import time
 import numpy as np
 import pytest
 
+from bridge.links.sim import SimRobot
 from bridge.safety import SafetyGate, UnsafeMotion
-from bridge.sim_robot import SimRobot
 from twin import Setup, Twin
 from twin.bench.ned2 import ACCELERATION_LIMITS, VELOCITY_LIMITS
 from twin.planning.paths import densify, time_parameterize
@@ -92,10 +92,10 @@ def test_a_plan_runs_as_trajectories_through_pyniryo_on_the_emulator(tmp_path):
     """Each segment of a plan is one EXECUTE_TRAJECTORY through Niryo's own client, the emulator checks what it
     receives, and the arm passes through the validated via points."""
     pytest.importorskip("pyniryo")
-    from bridge.emulator_ned2 import Ned2Emulator
+    from bridge.emulators.ned2 import Ned2Emulator
     from bridge.hall import SimHall
-    from bridge.pyniryo_link import PyNiryoLink
-    from bridge.run import Tolerances, execute_plan
+    from bridge.links.pyniryo_link import PyNiryoLink
+    from bridge.runs.run import Tolerances, execute_plan
     from twin.planning.sequence import plan_sequence
     from twin.studies.design_grid import run_design
     from twin.studies.scan import grid
@@ -129,8 +129,8 @@ def test_a_stop_mid_trajectory_is_safe_and_the_run_resumes(twin, plan3, tmp_path
     import threading
 
     from bridge.hall import SimHall
-    from bridge.run import Tolerances, execute_plan
-    from bridge.runlog import LOG_NAME, read_records
+    from bridge.runs.log import LOG_NAME, read_records
+    from bridge.runs.run import Tolerances, execute_plan
 
     robot = SimRobot(twin.setup, time_scale=1.0)  # real time: there is a middle to stop in
     moving = threading.Event()

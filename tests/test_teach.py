@@ -2,15 +2,15 @@
 import numpy as np
 import pytest
 
-from bridge.emulator_ned2 import Ned2Emulator
+from bridge.emulators.ned2 import Ned2Emulator
 from bridge.hall import SimHall
 from twin.planning.plans import Plan
 
 
 def test_teach_through_the_emulator(twin, tmp_path):
     pytest.importorskip("pyniryo")
-    from bridge.pyniryo_link import PyNiryoLink
-    from bridge.teach import TeachSession
+    from bridge.links.pyniryo_link import PyNiryoLink
+    from bridge.runs.teach import TeachSession
 
     with Ned2Emulator(port=0, time_scale=0) as emu:
         link = PyNiryoLink("127.0.0.1", emu.port)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from calibration.errors import DataError
-from calibration.nv import lines_for_lab_fields
-from calibration.nv_motion import RotatingNV, diffuse
-from calibration.nv_tracker import AxisTracker, lines_at
-from magtwin.tracking import TrackRun, TrackStep, checked_lines, cone_coverage, field_to_axis_deg
+from calibration.nv.motion import RotatingNV, diffuse
+from calibration.nv.spin import lines_for_lab_fields
+from calibration.nv.tracker import AxisTracker, lines_at
+from magtwin.workflows.tracking import TrackRun, TrackStep, checked_lines, cone_coverage, field_to_axis_deg
 
 pytestmark = pytest.mark.slow  # subprocesses, emulators or the rehearsal: not in the quick loop
 
@@ -109,8 +109,8 @@ def test_time_average_counts_each_field_from_the_end_of_its_move():
 
 
 def test_logged_steps_read_back_and_a_forged_one_is_named():
-    from bridge.runlog import RunLogError
-    from magtwin.tracking import _log_step, steps_from_records
+    from bridge.runs.log import RunLogError
+    from magtwin.workflows.tracking import _log_step, steps_from_records
 
     step = TrackStep(1.0, 2.0, 3.0, np.array([1e-3, 0, 4e-3]), np.array([2.8e9, 2.9e9]), np.array([0, 0, 1.0]),
                      0.1, None)

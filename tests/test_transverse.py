@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magtwin.jobs import twin_jobs
-from magtwin.jobs.sweep_job import sweep
+from magtwin.jobs import twin as twin_jobs
+from magtwin.jobs.sweep import sweep
 from twin.bench.config import load_tool, parse_tool
 from twin.bench.setup import Setup
 from twin.core.errors import ConfigError

@@ -189,7 +189,8 @@ def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
 
     from twin import CollisionChecker, Setup, Twin
     from twin.planning import paths as planning
-    from twin.planning.paths import DEFAULT_PLANNER, first_collision
+    from twin.planning.paths import first_collision
+    from twin.planning.planners import DEFAULT_PLANNER, SAMPLING_PLANNERS
 
     twin = Twin(Setup(scene="confocal"))
     checker = CollisionChecker(twin.assembly)
@@ -215,7 +216,7 @@ def plan_time(n: int = 200, timeout_s: float = 1.0) -> dict:
                 os.environ.pop("MAGTWIN_HOME", None)
             else:
                 os.environ["MAGTWIN_HOME"] = old
-    for planner in ("RRTConnect", "LBKPIECE1"):
+    for planner in SAMPLING_PLANNERS:
         out[planner] = _plan_stats(checker, twin.planning_range, pairs, straight, planner, timeout_s)
     base, ours = (out[k]["median_ms_when_the_straight_line_collides"] for k in ("RRTConnect", "default"))
     out["default"]["ratio_to_RRTConnect"] = base / ours if base and ours else None
@@ -386,6 +387,7 @@ def design_time(n: int = 12) -> dict:
     whole confocal sphere at 20 mT on a 30-degree grid, designed end to end, with a reason for every miss."""
     from twin import Setup, Twin
     from twin.design import FieldDesigner
+    from twin.design.methods import METHODS
     from twin.field.targets import direction
     from twin.studies.design_grid import run_design
     from twin.studies.scan import grid
@@ -395,7 +397,7 @@ def design_time(n: int = 12) -> dict:
     rng = np.random.default_rng(3)
     targets = [5e-3 * direction(*rng.uniform(0, np.pi / 2, 2)) for _ in range(n)] + [_straight_down_sensor(twin)]
     out = {"n": len(targets), "scene": "confocal"}
-    for method in ("axis", "replace", "field-ik", "auto"):
+    for method in METHODS:
         times, ok = [], 0
         for B in targets:
             t0 = time.perf_counter()
@@ -504,7 +506,7 @@ def track(duration_s: float = 600.0) -> dict:
     the same run (ratios to hold), and the same at D = 0.1 in the free scene, where the arm has room at 20 mT."""
     import tempfile
 
-    from magtwin.track_bench import TrackBench, track_job
+    from magtwin.workflows.track_bench import TrackBench, track_job
 
     out = {}
     for scene, D in (("confocal", 0.1), ("confocal", 0.42), ("free", 0.1)):
@@ -521,7 +523,7 @@ def track(duration_s: float = 600.0) -> dict:
 def _place_tasks(n: int):
     """n setups of the confocal screen (5 mT octant, 15-degree grid, default catalogue) whose base stands free of
     the scene (a refused setup costs nothing), spread over the lattice."""
-    from magtwin.jobs.place_job import place_spec
+    from magtwin.jobs.place import place_spec
     from twin.bench.setup import Setup
     from twin.model.twin import Twin
     from twin.placement.catalogue import default_catalogue
@@ -589,7 +591,7 @@ def sweep() -> dict:
     """``magtwin sweep`` on the free bench at 5 mT: 270 deg in 10-degree steps with joint 6 alone (the transverse
     bar of assets/tools/transverse_bar.toml) beside the same sweep by whole-arm motion with the default cylinder,
     and a full turn; arm seconds are the plans' motion time, seconds the computation."""
-    from magtwin.jobs.sweep_job import sweep as sweep_job
+    from magtwin.jobs.sweep import sweep as sweep_job
     from twin.bench.config import load_tool
     from twin.bench.setup import Setup
     from twin.core.assets import asset
@@ -606,13 +608,13 @@ def sweep() -> dict:
 
 
 def _real_bench(nominal, seed: int, poses):
-    """A simulated real bench (every source of calibration/error_sources.py at its value, drawn from seed):
+    """A simulated real bench (every source of calibration/budget/sources.py at its value, drawn from seed):
     the true twin, its draw, the arm and Hall sensor, and readings (16 samples) at ``poses``, each with a fresh
     repeatability error (a calibration run without the physics: the arm where it is sent)."""
     from bridge.hall import SimHall
-    from bridge.sim_robot import SimRobot
-    from calibration.bench_model import draw_truth
-    from calibration.error_sources import check_values
+    from bridge.links.sim import SimRobot
+    from calibration.bench.model import draw_truth
+    from calibration.budget.sources import check_values
     from twin.bench.hall_model import HallModel
 
     truth, draw = draw_truth(nominal, check_values({}), np.random.default_rng(seed), poses[0])
@@ -630,10 +632,10 @@ def calibration(benches: int = 5, held_out: int = 200) -> dict:
     """Held-out prediction of real benches after the whole-bench calibration on the designed trajectory,
     against the sensor-model fit on the paper-arc trajectory (the baseline), same benches: angle (deg) and |B|
     (%) between the predicted and the true reading at other rolls and configurations, and the fit's time."""
-    from calibration.bench_fit import fit_bench
-    from calibration.hall_fit import fit_hall
-    from calibration.optimal_trajectory import candidate_poses, design_trajectory
-    from calibration.trajectory import calibration_trajectory
+    from calibration.bench.design import candidate_poses, design_trajectory
+    from calibration.bench.fit import fit_bench
+    from calibration.bench.sensor_fit import fit_hall
+    from calibration.bench.trajectory import calibration_trajectory
     from twin import Twin
     from twin.core.rotations import angle_between
 
@@ -685,9 +687,9 @@ def refine(fields: int = 10, field_mT: float = 20.0) -> dict:
 
     import magtwin
     from bridge import refine as finish
-    from calibration.bench_fit import fit_bench
+    from calibration.bench.design import design_trajectory
+    from calibration.bench.fit import fit_bench
     from calibration.calfile import write_calibration
-    from calibration.optimal_trajectory import design_trajectory
     from twin import Twin
     from twin.core.rotations import angle_between
 
@@ -720,7 +722,7 @@ def refine(fields: int = 10, field_mT: float = 20.0) -> dict:
 def budget(runs: int = 30) -> dict:
     """``magtwin budget`` as the acceptance asks (5 mT, 10-degree grid): the free octant at 16 and 1 Hall
     samples and the confocal octant at 16; the paper's situation is the baseline in the same run."""
-    from magtwin.jobs.calibration_jobs import budget as budget_job
+    from magtwin.jobs.calibration import budget as budget_job
     from twin.bench.setup import Setup
 
     out = {}
@@ -747,8 +749,8 @@ def motion(step_deg: float = 10.0, field_mT: float = 5.0) -> dict:
     import tempfile
 
     from bridge.hall import SimHall
-    from bridge.run import Tolerances, execute_plan
-    from bridge.sim_robot import SimRobot
+    from bridge.links.sim import SimRobot
+    from bridge.runs.run import Tolerances, execute_plan
     from twin import Setup, Twin
     from twin.planning.sequence import plan_sequence
     from twin.studies.design_grid import run_design
@@ -783,8 +785,8 @@ def _session_arm_time() -> dict:
     rest-to-rest moves (``stops_arm_s``) in the same run."""
     import tempfile
 
-    from bridge.runlog import RunLog
-    from magtwin.session import load_session, run_session
+    from bridge.runs.log import RunLog
+    from magtwin.workflows.session import load_session, run_session
     from twin.core.assets import asset
 
     spec = load_session(asset("sessions", "confocal_5_sites.toml"))
@@ -809,7 +811,7 @@ def _track_moves(duration_s: float = 600.0) -> dict:
     feed-forward (``VectorMagnet(motion="stops")``), the baseline."""
     import tempfile
 
-    from magtwin.track_bench import TrackBench, track_job
+    from magtwin.workflows.track_bench import TrackBench, track_job
 
     out = {}
     for key, motion in (("track_move_median_s", "smooth"), ("track_move_median_s_stops", "stops")):

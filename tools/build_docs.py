@@ -21,8 +21,9 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 WINGS = ["core", "bench", "field", "model", "kinematics", "planning", "design", "studies", "placement"]
-PACKAGES = [*(f"twin.{w}" for w in WINGS), "calibration", "bridge", "magtwin", "magtwin.cli", "magtwin.jobs",
-            "magtwin.env"]
+PACKAGES = [*(f"twin.{w}" for w in WINGS), "calibration", "calibration.nv", "calibration.bench", "calibration.budget",
+            "bridge", "bridge.links", "bridge.emulators", "bridge.runs", "magtwin", "magtwin.instrument",
+            "magtwin.workflows", "magtwin.cli", "magtwin.jobs", "magtwin.env"]
 
 
 def command_reference() -> str:
@@ -49,14 +50,22 @@ def _subcommands(parser, prefix: str = ""):
                     yield full, sub
 
 
+def modules_of(package: str) -> list[str]:
+    """A package's own modules (not its subpackages, which have pages of their own), each imported here: a
+    module first imported from inside autodoc's attribute walk of a lazy package made pydantic fail to build
+    a model's schema, so every documented module is loaded before Sphinx starts."""
+    pkg = importlib.import_module(package)
+    names = [f"{package}.{info.name}" for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name)
+             if not (info.ispkg or info.name.startswith("_") or info.name == "__main__")]
+    for name in names:
+        importlib.import_module(name)
+    return names
+
+
 def api_page(package: str) -> str:
     """A package's page: its docstring, then every module of it with its documented members."""
-    pkg = importlib.import_module(package)
     lines = [f"# `{package}`", "", *_autodoc(package, ":no-members:")]
-    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-        if info.ispkg or info.name.startswith("_") or info.name == "__main__":
-            continue
-        module = f"{package}.{info.name}"
+    for module in modules_of(package):
         lines += [f"## `{module}`", "", *_autodoc(module, ":members:")]
     return "\n".join(lines)
 

@@ -28,7 +28,7 @@ MARK_START, MARK_END = "<!-- numbers: tools/make_figures.py writes this block --
 
 def readme_block(record: dict) -> str:
     """The README's numbers, from ``rehearsal.json``'s record."""
-    from magtwin.report import headline_markdown
+    from magtwin.workflows.report import headline_markdown
 
     t = record["seconds"]
     timing = f"`{record['command']}` took {t['rehearse']:.0f} s on 2 cores"
@@ -56,7 +56,7 @@ def _write(record: dict) -> None:
     from ``record`` and the other records under docs/figures."""
     from doc_numbers import records, rewrite
 
-    from magtwin.report import headline_markdown
+    from magtwin.workflows.report import headline_markdown
 
     (FIGURES / "rehearsal.json").write_text(json.dumps(record, indent=2) + "\n")
     (FIGURES / "rehearsal.md").write_text(headline_markdown(record["headline"]))
@@ -94,7 +94,7 @@ BUDGET_CASES = (("free", 1), ("free", 16), ("confocal", 16))  # (scene, Hall sam
 
 def measure_budget() -> dict:
     """docs/figures/budget.json: ``magtwin budget --field-mT 5 --step-deg 10 --runs 30`` (seed 0) per case."""
-    from magtwin.jobs.calibration_jobs import budget
+    from magtwin.jobs.calibration import budget
     from twin.bench.setup import Setup
 
     cases = {}
@@ -111,7 +111,7 @@ PLACEMENT_CASE = dict(scene="confocal", fields_T=(20e-3,), sphere="full", step_d
 
 def measure_placement() -> dict:
     """docs/figures/placement.json: the setup search of docs/placement.md section 6 (seed 0, two workers)."""
-    from magtwin.jobs.place_job import place
+    from magtwin.jobs.place import place
     from twin.bench.setup import Setup
 
     speed_before = _speed_ref()
@@ -174,7 +174,7 @@ def measure_track() -> dict:
 def measure_session() -> dict:
     """docs/figures/session.json: ``magtwin session assets/sessions/confocal_5_sites.toml``, as docs/nv.md
     section 8 quotes it."""
-    from magtwin.session import session_job
+    from magtwin.workflows.session import session_job
     from twin.core.assets import asset
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,7 +202,7 @@ def main(argv=None) -> int:
 
 
 def _make(argv) -> int:
-    from magtwin.rehearsal import rehearse
+    from magtwin.workflows.rehearsal import rehearse
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--suite", action="store_true", help="also time the whole test suite and the quick loop")
@@ -224,7 +224,7 @@ def _make(argv) -> int:
         seconds["rehearse"] = time.perf_counter() - t0
         for name in ("calibration.png", "design.png", "nv.png"):
             shutil.copy(Path(tmp) / "rehearsal" / name, FIGURES / name)
-    from magtwin.report import headline
+    from magtwin.workflows.report import headline
 
     if args.suite_seconds:
         seconds["suite"], seconds["quick"] = args.suite_seconds

@@ -18,14 +18,14 @@ EXIT_INTERNAL = 1
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from magtwin.cli import bridge_cmds, calibration_cmds, place_cmd, rehearse_cmd, sweep_cmd, twin_cmds
+    from magtwin.cli import bridge, calibration, place, rehearse, sweep, twin
     from twin._version import __version__
 
     parser = Parser(prog="magtwin", description="Digital twin and hardware bridge for robotic vector-field "
                                                 "alignment of spin-based quantum sensors.")
     parser.add_argument("--version", action="version", version=f"magtwin {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for module in (twin_cmds, place_cmd, sweep_cmd, calibration_cmds, bridge_cmds, rehearse_cmd):
+    for module in (twin, place, sweep, calibration, bridge, rehearse):
         module.add_commands(sub)
     return parser
 
@@ -37,7 +37,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not os.environ.get("DISPLAY"):  # pictures (scene build's views) render off-screen without a display
         os.environ.setdefault("MUJOCO_GL", "egl")
     args = build_parser().parse_args(argv)
-    from magtwin.progress import Progress
+    from magtwin.cli.progress import Progress
 
     Progress.quiet = bool(getattr(args, "quiet", False))
     Progress.silent = bool(getattr(args, "json", False))  # nothing beside the JSON but one-line errors

@@ -115,6 +115,27 @@ def setup_from_args(args: argparse.Namespace):
     return setup_from_options(setup_options(args))
 
 
+def add_robot_options(p: argparse.ArgumentParser, default: str = "sim", *, hall: bool = False) -> None:
+    """``--robot`` and ``--client`` (and with ``hall``, ``--hall``): declared here once for every command that
+    drives an arm, the clients' names from ``bridge.links.clients``."""
+    from bridge.links.clients import CLIENTS, DEFAULT_CLIENT
+
+    robot_help = "sim (the twin as physics)" if default == "sim" else "sim"
+    p.add_argument("--robot", default=default, help=f"{robot_help}, or HOST[:PORT] of a Ned2 or its emulator "
+                                                    f"(default {default})")
+    p.add_argument("--client", choices=CLIENTS, default=DEFAULT_CLIENT,
+                   help=f"Niryo client library (default {DEFAULT_CLIENT})")
+    if hall:
+        p.add_argument("--hall", default="sim", help="sim, or the serial device of the Hall sensor")
+
+
+def add_planner(p: argparse.ArgumentParser, help_text: str) -> None:
+    """``--planner``, its choices from ``twin.planning.planners``."""
+    from twin.planning.planners import DEFAULT_PLANNER, PLANNERS
+
+    p.add_argument("--planner", choices=PLANNERS, default=DEFAULT_PLANNER, help=help_text)
+
+
 def add_json(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON (no progress bars)")
     p.add_argument("--quiet", action="store_true", help="no progress bars on stderr")

@@ -26,6 +26,10 @@ PLAN_STEP_RAD = 0.25  # no joint moves more than this between two via-points of 
 GATE_MAX_STEP_RAD = 0.30  # the gate refuses longer commands
 DENSE_STEP_RAD = 0.01  # paths are re-checked for collisions at this resolution
 SPEED_CAP = 0.5  # fraction of the maximum joint velocity the bridge ever commands
+NED2_REPEATABILITY_M = 0.5e-3  # docs/ned2.md: +-0.5 mm (ISO 9283 RP)
+REPEATABILITY_TO_SIGMA = 3.6  # ISO 9283 RP = mean + 3 sd of the distance from the barycentre: 3.6 sigma in 3-D
+ARM_LEVER_M = 0.35  # shoulder to magnet at the octant poses, to turn a position repeatability into joint noise
+JOINT_REPEATABILITY_RAD = NED2_REPEATABILITY_M / REPEATABILITY_TO_SIGMA / ARM_LEVER_M  # docs/budget.md 2.3
 
 WRIST_REACH_M = 0.4586  # max distance of the joint-5 anchor (wrist centre) from the joint-2 anchor
 SHOULDER_M = np.array([0.0, 0.0, 0.1663])  # joint-2 anchor in the base frame

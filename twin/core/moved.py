@@ -1,21 +1,21 @@
 """Names and modules that moved, kept working for one release with a ``DeprecationWarning``.
 
 A package that reorganised calls ``moved_modules(__name__, {"run": "bridge.runs.run", ...})`` in its
-``__init__``: ``import bridge.run`` (and ``from bridge.run import execute_plan``) then loads the module where it
+``__init__``: ``import bridge.runs.run`` (and ``from bridge.runs.run import execute_plan``) then loads the module where it
 lives now, under its old name too, and says where it went. No file stays at the old path. ``moved_names`` is the
 same for names a package's namespace used to hold (``magtwin.fit_bench``): a module-level ``__getattr__``.
 """
 from __future__ import annotations
 
 import importlib
-import importlib.abc
 import importlib.util
 import sys
 import warnings
 
 
-class _MovedFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """Answers an old module path with the module at its new one (``sys.meta_path``)."""
+class _MovedFinder:
+    """Answers an old module path with the module at its new one: a ``sys.meta_path`` finder and its loader (the
+    protocols by duck typing: ``importlib.abc`` alone would cost ``magtwin --help`` 25 ms)."""
 
     def __init__(self, moves: dict[str, str]):
         self.moves = moves
@@ -28,17 +28,21 @@ class _MovedFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def create_module(self, spec):
         new = self.moves[spec.name]
         warnings.warn(f"{spec.name} moved to {new}: import it from there (the old path goes in the next release)",
-                      DeprecationWarning, stacklevel=6)
+                      DeprecationWarning, stacklevel=2)  # warnings skips importlib's frames
         return importlib.import_module(new)
 
     def exec_module(self, module) -> None:  # the module is the new one, already executed
         pass
 
 
+MOVED: dict[str, str] = {}  # every old module path a package keeps, to its new one
+
+
 def moved_modules(package: str, moves: dict[str, str]) -> None:
     """Keep ``package.<old>`` importable as the module ``moves[old]`` (a full dotted name)."""
-    finder = _MovedFinder({f"{package}.{old}": new for old, new in moves.items()})
-    sys.meta_path.insert(0, finder)
+    table = {f"{package}.{old}": new for old, new in moves.items()}
+    MOVED.update(table)
+    sys.meta_path.insert(0, _MovedFinder(table))
 
 
 def moved_names(package: str, names: dict[str, str], fallback=None):

@@ -14,5 +14,6 @@ from twin.core.lazy import lazy_names
 __getattr__, __dir__, __all__ = lazy_names(__name__, {
     "twin.design.base": ("AMPLITUDE_TOL_T", "ANGLE_TOL_RAD", "SIMILARITY_D_T", "Candidates", "Design", "choose",
                          "similarity"),
-    "twin.design.designer": ("METHODS", "FieldDesigner"),
+    "twin.design.designer": ("FieldDesigner",),
+    "twin.design.methods": ("METHODS", "ORDER", "AUTO"),
 })

@@ -3,15 +3,14 @@ it came from, as ``auto:axis`` and so on); when none is, the best similarity any
 method's reason. Methods already evaluated for the target (``known``) are not evaluated again.
 
 ``first_within`` is the choice itself, for any list of methods and any further acceptance test: the
-``VectorMagnet`` asks it for poses with room for the sag correction first (``magtwin.instrument``), and this is
+``VectorMagnet`` asks it for poses with room for the sag correction first (``magtwin.instrument.vector_magnet``), and this is
 the one place the ``auto:`` names are given."""
 from __future__ import annotations
 
 import copy
 
 from twin.design.base import Candidates, DesignMethod
-
-ORDER = ("axis", "field-ik", "replace")
+from twin.design.methods import ORDER
 
 
 class AutoMethod(DesignMethod):

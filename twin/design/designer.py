@@ -13,12 +13,11 @@ from twin.design.auto import AutoMethod
 from twin.design.axis import AxisMethod
 from twin.design.base import Candidates, Design, choose
 from twin.design.field_ik import FieldIKMethod
+from twin.design.methods import METHODS
 from twin.design.replace import ReplaceMethod
 from twin.field.targets import distance_limits, pose_for_field
 from twin.kinematics.pose_ik import PoseIK
 from twin.model.clearance import Clearance
-
-METHODS = ("axis", "replace", "field-ik", "auto")
 
 
 class FieldDesigner:

@@ -185,7 +185,7 @@ class Recorder:
                             B_target_T=None if B_target_T is None else np.asarray(B_target_T)[None])
 
     def log_waypoint(self, twin, record: dict, total: int) -> None:
-        """One waypoint of a run as it happens (``bridge.run.stop_record``'s keys, mT): the arm at its measured
+        """One waypoint of a run as it happens (``bridge.runs.run.stop_record``'s keys, mT): the arm at its measured
         joints, the twin's predicted field, the Hall reading and the target as arrows at the sensor, and the run's
         progress (``plots/progress/waypoints_done``, a text line under ``log/run``)."""
         fields = {name: None if record.get(key) is None else np.asarray(record[key], float) * 1e-3

@@ -79,6 +79,21 @@ class Feature:
 
 
 @dataclass(frozen=True)
+class Touch:
+    """One touched point: the feature's nominal point and normal (world, m, as the file places it), its kind
+    ("plane" or "point") and the tool tip's measured position (world, m)."""
+
+    feature: str
+    kind: str
+    nominal_m: np.ndarray
+    normal: np.ndarray  # a plane's outward normal, a cylinder's axis (unused for a point)
+    measured_m: np.ndarray
+    radius_m: float = 0.0  # a cylinder's
+    approach: np.ndarray | None = None  # the tool's approach direction (world), for a touch by its flat face
+    face_offsets_m: np.ndarray | None = None  # (K, 3) points of the tool's face relative to the tip (world)
+
+
+@dataclass(frozen=True)
 class Part:
     name: str
     file: Path  # absolute

@@ -18,7 +18,7 @@ import numpy as np
 from twin.bench.setup import Setup
 from twin.core.errors import MagtwinError
 from twin.core.lazy import lazy_module
-from twin.design.auto import ORDER as DESIGN_ORDER
+from twin.design.methods import ORDER
 
 mujoco = lazy_module("mujoco")
 
@@ -36,7 +36,7 @@ class SetupTask:
     alpha_z: tuple[float, ...]
     keep_grids: bool = False
     stage: str = "screen"
-    design_order: tuple[str, ...] = DESIGN_ORDER  # the methods auto tries in turn (twin.design.auto)
+    design_order: tuple[str, ...] = ORDER  # the methods auto tries in turn (twin.design.auto)
 
 
 @dataclass

@@ -4,7 +4,7 @@ magnets of a catalogue, every setup scored by ``twin.placement.score`` (docs/pla
 1. **Screen**: every base position of a square lattice over the allowed region (by default the table top, at
    least ``EDGE_M`` inside its edge, within the arm's reach of the sensor) with every magnet, and every yaw of the
    yaw range when one is given, on a direction grid twice as coarse as the requested one, designed by the
-   ``screen_order`` methods (``SCREEN_ORDER``: axis and field-ik, without replace, which costs 60 % of a
+   ``screen_order`` methods (``twin.design.methods.QUICK_ORDER``: axis and field-ik, without replace, which costs 60 % of a
    design's time and rarely changes a ranking; ``("axis", "field-ik", "replace")`` screens with the whole auto).
 2. **Refine**: around each of the best ``refine_top`` screened setups, ``refine_samples`` seeded random moves of
    up to half a lattice step (and half a yaw step), same magnet, same coarse grid, same methods.
@@ -26,15 +26,15 @@ import numpy as np
 
 from twin.bench.setup import BasePose, Setup
 from twin.core.errors import ConfigError
+from twin.design.methods import ORDER, QUICK_ORDER
 from twin.placement.catalogue import MagnetChoice
-from twin.placement.score import DESIGN_ORDER, SetupScore, SetupTask, evaluate_setup
+from twin.placement.score import SetupScore, SetupTask, evaluate_setup
 from twin.placement.task_pool import map_tasks
 
 EDGE_M = 0.05  # the base centre stays this far inside the table's edge
 MIN_BASE_DISTANCE_M = 0.12  # base axis to sensor, horizontally: closer, the arm stands on its own work
 REACH_SLACK_M = 0.10  # beyond the magnet centre's reach (twin.kinematics.pose_ik): the magnet-sensor distance at weak fields
 MAX_SETUPS = 5000
-SCREEN_ORDER = ("axis", "field-ik")
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class PlaceSpec:
     refine_samples: int = 4
     final_top: int = 3
     given_magnet: str = "the given tool"
-    screen_order: tuple[str, ...] = SCREEN_ORDER  # the design methods of the screen and the refinement
+    screen_order: tuple[str, ...] = QUICK_ORDER  # the design methods of the screen and the refinement
 
 
 COVERAGE_TIE = 1e-9  # fractions of solid angle closer than this are the same coverage
@@ -137,7 +137,7 @@ def _yaws(spec: PlaceSpec, xy, sensor_xy) -> list[float]:
 
 def _task(spec: PlaceSpec, xy, yaw, magnet: MagnetChoice, stage: str, grid, keep: bool = False) -> SetupTask:
     setup = replace(spec.setup, base=BasePose((float(xy[0]), float(xy[1])), _wrap(yaw)), tool=magnet.tool)
-    order = DESIGN_ORDER if stage == "final" else spec.screen_order
+    order = ORDER if stage == "final" else spec.screen_order
     return SetupTask(setup, magnet.name, spec.fields_T, grid[0], grid[1], keep, stage, order)
 
 

@@ -23,9 +23,7 @@ import numpy as np
 
 from twin.bench.ned2 import ACCELERATION_LIMITS, DENSE_STEP_RAD, VELOCITY_LIMITS
 from twin.model.collision import CollisionChecker, CollisionReport
-
-PLANNERS = ("roadmap", "RRTConnect", "LBKPIECE1")
-DEFAULT_PLANNER = "roadmap"
+from twin.planning.planners import DEFAULT_PLANNER, PLANNERS
 
 
 @dataclass

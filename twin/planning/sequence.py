@@ -7,7 +7,8 @@ import numpy as np
 
 from twin.bench.ned2 import ACCELERATION_LIMITS, HOME, PLAN_STEP_RAD, VELOCITY_LIMITS
 from twin.kinematics.pose_ik import PoseIK
-from twin.planning.paths import DEFAULT_PLANNER, densify, first_collision, plan_path, time_parameterize
+from twin.planning.paths import densify, first_collision, plan_path, time_parameterize
+from twin.planning.planners import DEFAULT_PLANNER
 from twin.planning.plans import Plan, Segment, Waypoint, setup_fingerprint
 
 

@@ -7,13 +7,13 @@ import numpy as np
 
 from twin.core.parallel import map_ordered
 from twin.design import Design, FieldDesigner, choose
+from twin.design.methods import ORDER
 from twin.field.targets import direction, solid_angles
 from twin.planning.sequence import Stop
 from twin.studies.scan import check_grid_size, meander
 
 COVERAGE_S = 0.95
 COVERAGE_ANGLE_DEG = 1.0
-ORDER = ("axis", "field-ik", "replace")
 
 
 @dataclass

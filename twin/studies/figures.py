@@ -9,6 +9,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from twin.core.io import scratch_file
+from twin.design.methods import ORDER
 from twin.studies.scan import ScanResult
 
 
@@ -177,7 +178,7 @@ def design_figure(result, path: Path, title: str = "") -> Path:
     ay, az = np.degrees(result.alpha_y), np.degrees(result.alpha_z)
     index = {(round(float(a), 9), round(float(b), 9)): (i, j) for i, a in enumerate(result.alpha_y)
              for j, b in enumerate(result.alpha_z)}
-    names = ["axis", "field-ik", "replace", "none"]
+    names = [*ORDER, "none"]
     axis_map = np.full((len(ay), len(az)), np.nan)
     design_map = np.full_like(axis_map, np.nan)
     for p in result.points:
@@ -199,7 +200,7 @@ def design_figure(result, path: Path, title: str = "") -> Path:
         ax.set_ylabel("alpha_y (deg)")
         ax.set_title(label)
     handles = [Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:green", "tab:orange", "tab:red")]
-    axes[1].legend(handles, ["axis", "field-ik", "replace", "not covered"], loc="upper left", bbox_to_anchor=(1.01, 1))
+    axes[1].legend(handles, [*ORDER, "not covered"], loc="upper left", bbox_to_anchor=(1.01, 1))
     fig.suptitle(f"{title}: S >= 0.95 and <= 1 deg")
     return save_figure(fig, path)
 

@@ -1,0 +1,17 @@
+"""What the tool does on an arm, each with its crash-safe log.
+
+* ``run``: ``execute_plan``, a plan run waypoint by waypoint with the Hall sensor read at rest at each stop;
+* ``log``: ``RunLog``, the append-only, fsynced JSON Lines log and what reads it back (resume, summary, CSV);
+* ``teach``: ``TeachSession``, hand-guided teaching with the twin following the arm;
+* ``touch``: ``Toucher``, a scene's features touched with the tool tip for its registration.
+"""
+from __future__ import annotations
+
+from twin.core.lazy import lazy_names
+
+__getattr__, __dir__, __all__ = lazy_names(__name__, {
+    "bridge.runs.run": ("execute_plan", "Tolerances", "RunResult", "RunStopped"),
+    "bridge.runs.log": ("RunLog", "RunLogError", "read_records", "run_summary"),
+    "bridge.runs.teach": ("TeachSession",),
+    "bridge.runs.touch": ("Toucher", "TouchTarget", "TouchError"),
+})

@@ -1,0 +1,245 @@
+"""The calibration commands as functions: ODMR simulate and fit, NV axis fit, Hall calibration fit and plan."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from calibration.bench.design import design_trajectory
+from calibration.bench.fit import BY_NAME, COMBINATIONS, NoiseModel, fit_bench
+from calibration.bench.sensor_fit import check_calibration_data, fit_hall, read_hall_data
+from calibration.budget.monte_carlo import ScanPoses, error_budget, match_paper
+from calibration.budget.report import agrees, budget_figure, budget_report, budget_summary, budget_table
+from calibration.calfile import is_calibration_file, write_calibration
+from calibration.errors import DataError
+from calibration.nv.axis import fit_nv_axis, read_nv_points
+from calibration.nv.odmr import fit_resonances, is_spectrum_csv, read_spectrum
+from calibration.nv.spin import field_magnitude, polar_angle, simulate_spectrum, transition_frequencies
+from magtwin.cli.progress import Progress, working
+from magtwin.jobs import JobResult
+from magtwin.jobs.twin import _grid, _twin
+from twin.core.errors import ConfigError
+from twin.core.io import OutputFolder, check_replaceable, write_csv, write_json
+from twin.model.twin import Twin
+from twin.planning.plans import is_plan_file
+from twin.planning.sequence import plan_sequence
+
+MAX_SPECTRUM_POINTS = 200_000
+
+
+def _check_nv_constants(D_Hz: float, Pi_Hz: float, gamma: float) -> None:
+    if not 2.0e9 <= D_Hz <= 3.5e9:
+        raise DataError(f"--D-GHz must be between 2 and 3.5 GHz (the NV's is 2.87), got {D_Hz / 1e9:g}")
+    if not 0 <= Pi_Hz <= 100e6:
+        raise DataError(f"--Pi-MHz must be between 0 and 100 MHz, got {Pi_Hz / 1e6:g}")
+    if not 20e9 <= gamma <= 35e9:
+        raise DataError(f"--gamma-GHz-per-T must be between 20 and 35 (the electron's is 28.0), got {gamma / 1e9:g}")
+
+
+def odmr_simulate(B_nv_T, *, out, freq_Hz=(2.6e9, 3.15e9, 0.5e6), D_Hz=2.870e9, Pi_Hz=0.0, gamma=28.03e9,
+                  fwhm_Hz=6e6, contrast=0.25, counts=2e4, seed=0) -> JobResult:
+    """An ODMR spectrum (two Lorentzian dips with shot noise) of an NV in field B_nv_T (NV frame), as a CSV."""
+    _check_nv_constants(D_Hz, Pi_Hz, gamma)
+    start, stop, step = freq_Hz
+    if not (0 < start < stop <= 10e9 and step > 0):
+        raise DataError(f"--freq-MHz needs 0 < START < STOP <= 10000 and STEP > 0, got "
+                        f"{start / 1e6:g} {stop / 1e6:g} {step / 1e6:g}")
+    n = int((stop - start) / step) + 1
+    if not 10 <= n <= MAX_SPECTRUM_POINTS:
+        raise DataError(f"--freq-MHz gives {n} points: between 10 and {MAX_SPECTRUM_POINTS} allowed")
+    if not (0 < fwhm_Hz <= 1e9 and 0 < contrast <= 1 and 1 <= counts <= 1e12):
+        raise DataError("--fwhm-MHz must be in (0, 1000], --contrast in (0, 1], --counts in [1, 1e12]")
+    if np.linalg.norm(B_nv_T) > 0.1:
+        raise DataError(f"|B| = {np.linalg.norm(B_nv_T) * 1e3:.1f} mT: the model holds below the level anticrossing "
+                        f"(|B| <= 100 mT)")
+    check_replaceable(out, is_spectrum_csv, "spectrum CSV")
+    f = start + step * np.arange(n)
+    y = simulate_spectrum(np.asarray(B_nv_T, float), f, D=D_Hz, Pi=Pi_Hz, gamma=gamma, fwhm_Hz=fwhm_Hz,
+                          C0=contrast, counts=counts, rng=np.random.default_rng(seed))
+    write_csv(out, ["freq_MHz", "signal"], [[round(fi / 1e6, 6), round(yi, 8)] for fi, yi in zip(f, y)])
+    nu = transition_frequencies(np.asarray(B_nv_T, float), D_Hz, Pi_Hz, gamma) / 1e6
+    return JobResult({"nu1_MHz": nu[0], "nu2_MHz": nu[1], "n_points": n, "csv": str(out)},
+                     f"true lines {nu[0]:.4f} and {nu[1]:.4f} MHz; {n} points written to {out}")
+
+
+def odmr_fit(spectrum, *, D_Hz=2.870e9, Pi_Hz=0.0, gamma=28.03e9) -> JobResult:
+    """The two lines of a spectrum (CSV freq_MHz, signal), with standard errors, |B| and theta."""
+    _check_nv_constants(D_Hz, Pi_Hz, gamma)
+    f, y = read_spectrum(spectrum)
+    fit = fit_resonances(f, y)
+    out = {"nu1_MHz": fit.nu_Hz[0] / 1e6, "nu2_MHz": fit.nu_Hz[1] / 1e6, "sigma_nu1_MHz": fit.sigma_Hz[0] / 1e6,
+           "sigma_nu2_MHz": fit.sigma_Hz[1] / 1e6, "fwhm_MHz": (fit.fwhm_Hz / 1e6).tolist(),
+           "B_mT": float(field_magnitude(*fit.nu_Hz, D_Hz, Pi_Hz, gamma) * 1e3)}
+    if Pi_Hz == 0:
+        out["theta_deg"] = float(np.degrees(polar_angle(*fit.nu_Hz, D_Hz)))
+    line = (f"nu1 = {out['nu1_MHz']:.4f} +- {out['sigma_nu1_MHz']:.4f} MHz, nu2 = {out['nu2_MHz']:.4f} +- "
+            f"{out['sigma_nu2_MHz']:.4f} MHz; |B| = {out['B_mT']:.4f} mT"
+            + (f", theta = {out['theta_deg']:.2f} deg" if "theta_deg" in out else ""))
+    return JobResult(out, line)
+
+
+def nv_fit(points, *, D_Hz=2.870e9, Pi_Hz=0.0, gamma=28.03e9, method="lines", angle="exact") -> JobResult:
+    """The NV axis from lines at known fields (CSV bx_mT, by_mT, bz_mT, nu1_MHz, nu2_MHz)."""
+    _check_nv_constants(D_Hz, Pi_Hz, gamma)
+    B, nu = read_nv_points(points, D_Hz, Pi_Hz, gamma)
+    fit = fit_nv_axis(B, nu, D=D_Hz, Pi=Pi_Hz, gamma=gamma, method=method, angle=angle)
+    out = {"alpha_y_deg": float(np.degrees(fit.alpha_y)), "alpha_z_deg": float(np.degrees(fit.alpha_z)),
+           "sigma_alpha_y_deg": float(np.degrees(fit.sigma_alpha_y)),
+           "sigma_alpha_z_deg": float(np.degrees(fit.sigma_alpha_z)), "B_mT": fit.B_T * 1e3,
+           "field_scale": fit.scale, "axis": fit.axis.tolist(), "ambiguous": fit.ambiguous,
+           "polar_angles_deg": np.degrees(fit.polar_angles).round(4).tolist(),
+           "residuals_MHz": (fit.residuals_Hz / 1e6).round(5).tolist(), "method": fit.method, "angle": fit.angle,
+           "convention": "n = (cos az cos ay, sin az cos ay, -sin ay), sign chosen with alpha_y in [0, 90] deg"}
+    line = (f"NV axis alpha_y = {out['alpha_y_deg']:.2f} +- {out['sigma_alpha_y_deg']:.2f} deg, alpha_z = "
+            f"{out['alpha_z_deg']:.2f} +- {out['sigma_alpha_z_deg']:.2f} deg; |B| scale {fit.scale:.4f}")
+    notes = ["the data fit more than one axis equally well: the sigmas cover them all"] if fit.ambiguous else []
+    return JobResult(out, line, notes=notes)
+
+
+def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=None) -> JobResult:
+    """A Hall calibration from a CSV of joints and readings, written as cal.toml: the whole bench (every
+    parameter the data identify; docs/calibration.md) or, with ``model="sensor"``, the sensor pose,
+    polarization scale and Hall offset (and a gain matrix with ``with_gain``)."""
+    check_replaceable(out, is_calibration_file, "calibration file")
+    twin = Twin(setup)
+    Q, b = read_hall_data(data)
+    twin.validate_joints(Q)
+    quick = check_calibration_data(twin, Q, b)
+    if model == "sensor":
+        cal = fit_hall(twin, Q, b, with_gain=with_gain)
+        distinct = len(np.unique(np.round(Q, 6), axis=0))
+        if not np.isfinite(cal.condition_number) or 3 * distinct < len(cal.values):
+            raise DataError(f"{data}: {distinct} distinct pose(s) cannot identify the sensor model's "
+                            f"{len(cal.values)} parameters (condition number {cal.condition_number:.1e}): nothing "
+                            f"written; add poses that turn the magnet (magtwin calibrate plan), or use --model bench, "
+                            f"which fits only what the data identify")
+    else:
+        with working("calibrate fit: whole bench"):
+            cal = fit_bench(twin, Q, b, noise=noise or NoiseModel())
+    path = write_calibration(out, twin, cal, source=str(data))
+    report = {"model": model, "values": cal.values, "sigmas": cal.sigmas, "condition_number": cal.condition_number,
+              "residual_rms_before_mT": cal.residual_rms_before_T * 1e3,
+              "residual_rms_after_mT": cal.residual_rms_after_T * 1e3, "n_points": cal.n_points,
+              "warnings": cal.warnings, "calibration_file": str(path)}
+    if model != "sensor":
+        report |= bench_fit_report(cal)
+    return JobResult(report, _fit_line(cal, report), Path(path), notes=list(cal.warnings) + _perfect_bench(quick, noise))
+
+
+def _perfect_bench(quick, noise) -> list[str]:
+    """A note when the nominal twin already predicts the readings within their noise: the data came from a bench
+    with no error to find (``magtwin run --robot sim`` reads the twin itself), so the calibration changes nothing."""
+    scatter = (noise or NoiseModel()).hall_T
+    if quick.residual_rms_before_T > 2 * scatter:
+        return []
+    return [f"the nominal twin predicts these readings within their noise ({quick.residual_rms_before_T * 1e3:.3f} mT "
+            f"RMS): this bench has no error to calibrate (the simulated arm of magtwin run --robot sim reads the twin "
+            f"itself); calibrate on the real arm, or rehearse on a simulated bench with errors (magtwin rehearse)"]
+
+
+def bench_fit_report(cal) -> dict:
+    """The whole-bench fit's parameters in people's units, what it identified, held and cannot see."""
+    rows = cal.report()
+    return {"parameters": rows, "identified": cal.identified,
+            "held": [r["name"] for r in rows if r["status"].startswith("held")],
+            "degenerate": [r["name"] for r in rows if r["status"].startswith("degenerate")],
+            "combinations": list(COMBINATIONS), "scatter": cal.scatter}
+
+
+def _fit_line(cal, report: dict) -> str:
+    v, s = cal.values, cal.sigmas
+    sensor = (f"sensor offset ({v['dx_m'] * 1e3:.2f}, {v['dy_m'] * 1e3:.2f}, {v['dz_m'] * 1e3:.2f}) mm; rotation "
+              f"about world x, y, z ({math.degrees(v['rot_x_rad']):.2f}, {math.degrees(v['rot_y_rad']):.2f}, "
+              f"{math.degrees(v['rot_z_rad']):.2f}) deg; polarization x{v['polarization_scale']:.4f}")
+    residual = f"residual {report['residual_rms_before_mT']:.3f} -> {report['residual_rms_after_mT']:.3f} mT RMS"
+    if report["model"] == "sensor":
+        return (f"{sensor} +- {s['polarization_scale']:.4f}; {residual}")
+    tilt = math.degrees(math.hypot(v["moment_tilt_y_rad"], v["moment_tilt_z_rad"], v["moment_tilt_x_rad"]))
+    return (f"whole bench: {len(report['identified'])} parameters identified, {len(report['held'])} held at "
+            f"nominal; {sensor}; moment {tilt:.2f} deg off the magnet axis; {residual} "
+            f"({cal.scatter:.2f} x the noise model)")
+
+
+def calibrate_plan(setup, *, noise=None, poses=None, out=None, progress=False) -> JobResult:
+    """A collision-free Hall trajectory designed for the whole-bench calibration (D-optimal poses, least arm
+    time order), with its predicted uncertainties and arm time."""
+    if out:
+        check_replaceable(out, is_plan_file, "plan file")
+    twin = Twin(setup)
+    noise = noise or NoiseModel()
+    try:
+        design = design_trajectory(twin, poses, noise)
+    except ValueError as err:
+        raise DataError(str(err)) from None
+    plan = plan_sequence(twin, design.stops, progress=_progress("calibrate plan: motions", progress))
+    if plan.n_targets < 4:
+        raise DataError(f"only {plan.n_targets} calibration poses can be reached by planned motions in this scene: a "
+                        f"Hall calibration needs at least 4 (teach poses instead: magtwin teach)")
+    sig = design.predicted_sigma
+    people = {n: (None if v is None else v / BY_NAME[n].per_unit) for n, v in sig.items()}
+    summary = {"n_poses": plan.n_targets, "n_candidates": design.n_candidates, "noise_mT": noise.hall_T * 1e3,
+               "arm_time_s": plan.waypoints[-1].t_s, "identified": design.identified,
+               "not_identified": [n for n, v in sig.items() if v is None],
+               "predicted_sigma": {"position_mm": [people[k] for k in ("dx_m", "dy_m", "dz_m")],
+                                   "rotation_deg": [people[k] for k in ("rot_x_rad", "rot_y_rad", "rot_z_rad")],
+                                   "polarization_scale": people["polarization_scale"],
+                                   "offset_mT": [people[k] for k in ("offset_x_T", "offset_y_T", "offset_z_T")],
+                                   "parameters": {n: {"sigma": v, "unit": BY_NAME[n].unit} for n, v in people.items()}},
+               "skipped": plan.skipped}
+    if out:
+        plan.save(out)
+        summary["plan_waypoints"] = plan.n_targets
+    ps = summary["predicted_sigma"]
+    line = (f"{plan.n_targets} poses ({design.n_candidates} candidates), {summary['arm_time_s']:.0f} s of arm time; "
+            f"{len(design.identified)} parameters identified; predicted sigmas: position "
+            f"{np.round(ps['position_mm'], 3).tolist()} mm, rotation {np.round(ps['rotation_deg'], 3).tolist()} deg, "
+            f"polarization {ps['polarization_scale']:.4f}")
+    return JobResult(summary, line, Path(out) if out else None)
+
+
+def budget(setup, *, field_T=5e-3, step_deg=10.0, runs=30, seed=0, hall_samples=1, values=None, out=None,
+           workers=None, progress=False) -> JobResult:
+    """The error budget of the octant scan (docs/budget.md): budget.json, budget.csv, budget.png and budget.md
+    in ``out``; the summary's top level is the paper's situation, ``calibrated`` the twin's."""
+    if not 2 <= runs <= 10_000:
+        raise ConfigError(f"--runs must be between 2 and 10000 benches, got {runs}")
+    if not 1 <= hall_samples <= 1000:
+        raise ConfigError(f"--hall-samples must be between 1 and 1000, got {hall_samples}")
+    if not (math.isfinite(field_T) and 0.1e-3 <= field_T <= 100e-3):
+        raise ConfigError(f"--field-mT must be between 0.1 and 100 mT, got {field_T * 1e3:g}")
+    ay, az = _grid((0.0, 90.0), (0.0, 90.0), step_deg)
+    folder = OutputFolder(out, "budget") if out else None
+    twin = _twin(setup)
+    try:
+        poses = ScanPoses.octant(twin, field_T, ay, az, hall_samples)
+        tick = _progress("budget: sources", progress)
+        result = error_budget(twin, poses, values, runs=runs, seed=seed, hall_samples=hall_samples,
+                              workers=workers, progress=tick)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    if tick:
+        tick.done(f"{runs} benches of every source")
+    summary = budget_summary(result) | {"scene": setup.scene, "field_mT": field_T * 1e3, "step_deg": step_deg}
+    match = None
+    if not agrees(summary):
+        tick = _progress("budget: matching the paper", progress)
+        match = match_paper(twin, poses, result, workers=workers, progress=tick)
+        summary["paper"]["to_match"] = match
+        if tick:
+            tick.done()
+    if folder:
+        with folder as tmp:
+            write_json(tmp / "budget.json", summary)
+            write_csv(tmp / "budget.csv", *budget_table(summary))
+            budget_figure(summary, tmp / "budget.png", f"{setup.scene}, {field_T * 1e3:g} mT, {step_deg:g} deg grid")
+            (tmp / "budget.md").write_text(budget_report(summary, match))
+    c = summary["calibrated"]
+    line = (f"octant, {runs} benches: mean {summary['mean_deg']:.2f} / mode {summary['mode_deg']:.2f} / p95 "
+            f"{summary['p95_deg']:.2f} deg (paper 2.9 / 2.3), per-bench means {summary['bench_mean_deg_p05']:.2f}-"
+            f"{summary['bench_mean_deg_p95']:.2f} deg; after the twin's Hall calibration mean {c['mean_deg']:.2f} deg")
+    return JobResult(summary, line, out)
+
+
+def _progress(stage: str, shown: bool):
+    return Progress(stage) if shown else None
