@@ -10,8 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.field.plugin import KIND_CUBOID, KIND_CYLINDER, KIND_DIPOLE, plugin_library, source_records
+from twin.bench.shapes import shape_of
+from twin.field.plugin import KIND_DIPOLE, plugin_library, source_records
 from twin.field.sources import ToolField
+
+KIND_CYLINDER, KIND_CUBOID = shape_of("cylinder").plugin_kind, shape_of("cuboid").plugin_kind
 
 pytestmark = pytest.mark.skipif(plugin_library() is None, reason="the field plugin is not built here (no compiler)")
 MAGTWIN = [sys.executable, "-m", "magtwin"]

@@ -1,5 +1,6 @@
 """Each family of names the user chooses from (design methods, planners, Niryo clients, magnet shapes) is defined
-once, and the command line offers exactly the library's: a new member lands everywhere by landing there."""
+once, and the command line offers exactly the library's: a new member lands everywhere by landing there. (A
+shape's name is its module's: ``twin.bench.shapes``, where ``tests/test_shapes.py`` adds one.)"""
 import argparse
 import ast
 from pathlib import Path
@@ -8,13 +9,15 @@ import pytest
 
 from bridge.links.clients import CLIENTS
 from magtwin.cli import build_parser
+from twin.bench.shapes import SHAPES
 from twin.design.methods import METHODS, ORDER
 from twin.planning.planners import PLANNERS
 
 ROOT = Path(__file__).resolve().parents[1]
 FAMILIES = {"design methods": (set(ORDER), "twin/design/methods.py"),
             "planners": (set(PLANNERS), "twin/planning/planners.py"),
-            "clients": (set(CLIENTS), "bridge/links/clients.py")}
+            "clients": (set(CLIENTS), "bridge/links/clients.py"),
+            "magnet shapes": (set(SHAPES), "twin/bench/shapes/")}
 
 
 def _options(parser: argparse.ArgumentParser, path=()):
@@ -56,7 +59,7 @@ def test_no_second_list_of_a_familys_names_in_our_code(family):
     found = []
     for package in ("twin", "calibration", "bridge", "magtwin", "tools"):
         for path in (ROOT / package).rglob("*.py"):
-            if path.relative_to(ROOT).as_posix() == home:
+            if path.relative_to(ROOT).as_posix().startswith(home):
                 continue
             found += [f"{path.relative_to(ROOT)}:{line}" for line, values in _literal_sequences(path)
                       if len(values & names) >= 2]

@@ -4,9 +4,10 @@
 * ``sim``: ``SimRobot``, the twin stepped as a physical simulation (the ``sim`` client);
 * ``pyniryo_link``: ``PyNiryoLink``, Niryo's TCP client (GPLv3, the optional ``niryo`` extra);
 * ``pyniryo2_link``: ``PyNiryo2Link``, the seed paper's client over rosbridge;
-* ``watchdog``: deadlines for the clients' blocking calls.
+* ``watchdog``: deadlines for the clients' blocking calls;
+* ``clients``: the Niryo client libraries' names and ports, defined once (``CLIENTS``).
 
-``bridge.connect.connect_robot`` chooses one by name (``bridge.connect.CLIENTS``).
+``bridge.connect.connect_robot`` chooses a backend by name.
 """
 from __future__ import annotations
 

@@ -222,15 +222,10 @@ def tip_offset_m(twin) -> float:
 
 def face_offsets(twin, q) -> np.ndarray:
     """Points of the tool's front face (K, 3) relative to the tip, world, m, at configuration q: a cylinder's
-    centre, half and full radius rings; a cuboid's face as a 5 x 5 grid. What meets a part first."""
+    centre, half and full radius rings; a cuboid's face as a 5 x 5 grid (the shape's ``face_points``). What
+    meets a part first."""
     magnet = twin.setup.tool.magnet
-    if magnet.shape == "cuboid":
-        g = np.linspace(-0.5, 0.5, 5)
-        yz = np.array([(a * magnet.size_m[1], b * magnet.size_m[2]) for a in g for b in g])
-    else:
-        a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
-        ring = np.stack([np.cos(a), np.sin(a)], 1)
-        yz = np.vstack([[0.0, 0.0], ring * magnet.radius_m / 2, ring * magnet.radius_m])
+    yz = magnet.shape_class.face_points(magnet)
     rot = twin.kinematic_poses(np.atleast_2d(q))[3][0]
     return yz @ rot[:, 1:3].T
 

@@ -37,7 +37,7 @@ from twin.bench.ned2 import (
     ROBOT_BODIES,
 )
 from twin.core.lazy import lazy_module
-from twin.field.sources import cylinder_fields, moved_sources
+from twin.field.sources import moved_sources, solid_fields
 
 optimize = lazy_module("scipy.optimize")
 transform = lazy_module("scipy.spatial.transform")  # scipy.spatial costs 0.3 s: imported on first use
@@ -99,8 +99,8 @@ def parameters_for(twin) -> list[Parameter]:
         "gain_x": "a common gain of the axes is seen only with the polarization scale (which carries it): the gains "
                   "are fitted relative, their geometric mean held at 1",
     }
-    if tool.magnet.shape == "cylinder":
-        why["seat_tilt_x_rad"] = "turns a cylinder about its own axis"
+    if tool.magnet.shape_class.axisymmetric:
+        why["seat_tilt_x_rad"] = f"turns a {tool.magnet.shape} about its own axis"
     why |= along_joint_axes(twin)
     return [Parameter(**{**p.__dict__, "degenerate": why.get(p.name, "")}) for p in PARAMETERS]
 
@@ -245,7 +245,7 @@ class BenchModel:
         keys = [tuple(x[n] for n in GEOMETRY) for x in xs]
         missing = {k: x for k, x in zip(keys, xs) if k not in self._fields}
         if missing:
-            fields = cylinder_fields([self._geometry(x) for x in missing.values()])
+            fields = solid_fields([self._geometry(x) for x in missing.values()])
             while self._fields and len(self._fields) + len(missing) > max(4, 2 * len(missing)):
                 self._fields.pop(next(iter(self._fields)))  # the oldest trials first
             self._fields.update(zip(missing, fields))

@@ -16,7 +16,7 @@ import numpy as np
 from calibration.budget.sources import BR_TEMPERATURE_COEFF_PER_K, BenchDraw
 from twin.bench.hall_model import HallModel
 from twin.core.lazy import lazy_module
-from twin.field.sources import CylinderSources, ToolField
+from twin.field.sources import MagnetSources, ToolField
 
 mujoco = lazy_module("mujoco")
 
@@ -44,7 +44,7 @@ def arm_bodies(model, site_id: int) -> list[int]:
     return bodies + [b]
 
 
-def tilted_sources(sources: CylinderSources, rot: np.ndarray, scale: float) -> CylinderSources:
+def tilted_sources(sources: MagnetSources, rot: np.ndarray, scale: float) -> MagnetSources:
     """The same cylinders with every polarization turned by ``rot`` (magnet frame) and scaled."""
     pol = np.einsum("kji,jl,klm,km->ki", sources.rotations, rot, sources.rotations, sources.polarizations)
     return replace(sources, polarizations=pol * scale)  # the same kind of sources (cylinders or cuboids)

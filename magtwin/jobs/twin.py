@@ -102,13 +102,6 @@ def _bar(stage: str, total: int, shown: bool):
         bar.done()
 
 
-def _magnet_size(m) -> dict:
-    """The magnet's dimensions in mm: a cuboid's edges along tool x, y, z, or a cylinder's diameter and length."""
-    if m.shape == "cuboid":
-        return {"magnet_size_mm": [round(v * 1e3, 6) for v in m.size_m]}
-    return {"magnet_diameter_mm": m.diameter_m * 1e3, "magnet_length_mm": m.length_m * 1e3}
-
-
 def info(setup) -> JobResult:
     """Joints and ranges, the tool (mass, moment, shape), the sensor pose, the margin."""
     twin = _twin(setup)
@@ -122,7 +115,7 @@ def info(setup) -> JobResult:
             "mass_kg": round(tool.mass_kg, 6), "magnets_mass_kg": round(tool.magnets_mass_kg, 6),
             "holder_mass_kg": round(tool.holder.mass_kg, 6), "payload_kg": 0.3,
             "magnet_moment_Am2": round(tool.moment_Am2, 6), "magnet_count": tool.count,
-            "magnet_shape": m.shape, **_magnet_size(m), "magnetisation": "transverse" if m.transverse else "axial",
+            "magnet_shape": m.shape, **m.shape_class.sizes_mm(m), "magnetisation": "transverse" if m.transverse else "axial",
             "grade": m.grade, "polarization_T": m.polarization_T, "hole": m.hole,
             "hole_diameter_mm": m.hole_diameter_m * 1e3 if m.hole != "none" else None,
             "polarity": tool.polarity, "magnet_offset_mm": round(tool.magnet_offset_m * 1e3, 3),
@@ -137,8 +130,7 @@ def info(setup) -> JobResult:
     }
     t = summary["tool"]
     label = m.grade or f"{m.polarization_T} T"
-    size = (" x ".join(f"{v:g}" for v in t["magnet_size_mm"]) if m.shape == "cuboid" else
-            f"D{t['magnet_diameter_mm']:g} x {t['magnet_length_mm']:g}")
+    size = m.shape_class.size_text(m)
     line = (f"scene {summary['scene']}; sensor at {summary['sensor']['position_m']} m, rpy "
             f"{summary['sensor']['rpy_deg']} deg; tool: {tool.count} x {label} {m.shape} {size} mm, magnetised "
             f"along tool {'xyz'[int(np.argmax(np.abs(tool.polarization_direction)))]}, hole {t['hole']}; mass "

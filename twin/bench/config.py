@@ -12,6 +12,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, StrictInt, ValidationError
 
 from twin.bench.magnet import GRADES_T, HolderSpec, MagnetSpec, ToolSpec
+from twin.bench.shapes import shape_of
+from twin.bench.shapes.base import SIZE_KEYS
 from twin.core.assets import asset
 from twin.core.errors import ConfigError, MagnetSpecError
 from twin.core.textfiles import read_toml
@@ -22,7 +24,7 @@ class _Strict(BaseModel):
 
 
 class MagnetFile(_Strict):
-    shape: Literal["cylinder", "cuboid"] = "cylinder"
+    shape: str = "cylinder"  # a name of twin.bench.shapes.SHAPES
     size_mm: list[float] | None = None  # cuboid: edges along tool x, y, z
     magnetisation: Literal["axial", "diametric"] = "axial"
     magnetisation_axis: Literal["y", "z"] = "y"
@@ -63,16 +65,18 @@ def format_validation_error(err: ValidationError, where: str) -> str:
 
 
 def _shape_keys(m: MagnetFile) -> dict:
-    """The MagnetSpec keys of the shape: a cuboid has no hole unless one is asked for (and then is refused)."""
-    cuboid = m.shape == "cuboid"
-    if cuboid and {"diameter_mm", "length_mm"} & m.model_fields_set:
-        raise MagnetSpecError("a cuboid magnet has size_mm = [a, b, c], not diameter_mm or length_mm")
-    hole = m.hole if (not cuboid or "hole" in m.model_fields_set) else "none"
+    """The MagnetSpec keys of the shape (``twin.bench.shapes``): only its own size keys may be given, and a shape
+    without holes has none unless one is asked for (and then is refused)."""
+    shape = shape_of(m.shape)
+    foreign = [k for k in SIZE_KEYS if k in m.model_fields_set and k not in shape.file_keys]
+    if foreign:
+        raise MagnetSpecError(f"a {m.shape} magnet has {' and '.join(shape.file_keys)}, not {' or '.join(foreign)}: "
+                              f"got {foreign[0]} = {getattr(m, foreign[0])!r} for a {m.shape}")
+    hole = m.hole if (shape.holes or "hole" in m.model_fields_set) else "none"
     size = None
     if m.size_mm is not None:
-        if not cuboid or len(m.size_mm) != 3 or not all(math.isfinite(v) for v in m.size_mm):
-            raise MagnetSpecError(f"size_mm is a cuboid's 3 finite edges along tool x, y, z (shape = \"cuboid\"), "
-                                  f"got {m.size_mm!r} for a {m.shape}")
+        if len(m.size_mm) != 3 or not all(math.isfinite(v) for v in m.size_mm):
+            raise MagnetSpecError(f"size_mm is a cuboid's 3 finite edges along tool x, y, z, got {m.size_mm!r}")
         size = tuple(v * 1e-3 for v in m.size_mm)
     return dict(shape=m.shape, size_m=size, magnetisation=m.magnetisation, magnetisation_axis=m.magnetisation_axis,
                 diameter_m=m.diameter_mm * 1e-3, length_m=m.length_mm * 1e-3, hole=hole,
@@ -148,13 +152,7 @@ def tool_toml(tool: ToolSpec) -> str:
     """The [magnet] and [holder] tables of a tool file for ``tool`` (mm): ``parse_tool`` reads back the same tool."""
     m, h = tool.magnet, tool.holder
     strength = f'grade = "{m.grade}"' if m.grade else f"polarization_T = {m.polarization_T!r}"
-    if m.shape == "cuboid":
-        shape = ['shape = "cuboid"', f"size_mm = [{', '.join(f'{v * 1e3:.10g}' for v in m.size_m)}]",
-                 f'magnetisation_axis = "{m.magnetisation_axis}"']
-    else:
-        shape = [f"diameter_mm = {m.diameter_m * 1e3:.10g}", f"length_mm = {m.length_m * 1e3:.10g}",
-                 f'magnetisation = "{m.magnetisation}"', f'magnetisation_axis = "{m.magnetisation_axis}"',
-                 f'hole = "{m.hole}"', f"hole_diameter_mm = {m.hole_diameter_m * 1e3:.10g}"]
+    shape = m.shape_class.file_lines(m)
     lines = ["[magnet]", *shape, strength, f"count = {tool.count}", f'polarity = "{tool.polarity}"', "", "[holder]",
              f"flange_diameter_mm = {h.flange_diameter_m * 1e3:.10g}",
              f"flange_thickness_mm = {h.flange_thickness_m * 1e3:.10g}",

@@ -15,11 +15,12 @@ Where the magnet really sits and how it is really magnetised (a holder's toleran
 magnetisation-direction tolerance) is its ``MagnetSeat``: ideal unless a calibration or a simulated bench says
 otherwise (docs/calibration.md section 2).
 
-A magnet may have a fixing hole:
+A cylinder may have a fixing hole: ``radial``, a through cross-hole along the tool y axis at the magnet's
+mid-length (the seed paper's magnet, fixed by a screw through the shaft), or ``axial``, a bore along the magnet
+axis (a ring magnet).
 
-* ``radial``: a through cross-hole along the tool y axis at the magnet's mid-length (the seed paper's magnet,
-  fixed by a screw through the shaft);
-* ``axial``: a bore along the magnet axis (a ring magnet).
+What a shape is (its volume, extent, sources and field kernel, collision geom, file keys) lives in its module of
+``twin.bench.shapes``; ``MagnetSpec`` holds the sizes and asks its shape.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from twin.bench.shapes import shape_of
 from twin.core.errors import MagnetSpecError, PayloadError
 
 TOOL_PREFIX = "tool/"  # the tool's names in the assembled model
@@ -43,19 +45,7 @@ GRADES_T = {"N35": 1.19, "N38": 1.24, "N40": 1.27, "N42": 1.30, "N45": 1.34, "N4
 
 HoleKind = Literal["none", "radial", "axial"]
 Polarity = Literal["toward", "away"]
-Shape = Literal["cylinder", "cuboid"]
 Magnetisation = Literal["axial", "diametric"]
-
-
-def radial_hole_volume(hole_radius: float, magnet_radius: float) -> float:
-    """Volume of a cylindrical through cross-hole (radius a) in a cylinder of radius R, axes crossing at right
-    angles: V = int_{-a}^{a} 2 sqrt(a^2 - z^2) * 2 sqrt(R^2 - z^2) dz."""
-    from scipy.integrate import quad  # here, not at the top: scipy.integrate costs 0.5 s of every `import magtwin`
-
-    a, R = hole_radius, magnet_radius
-    value, _ = quad(lambda z: 4.0 * math.sqrt(max(a * a - z * z, 0.0)) * math.sqrt(max(R * R - z * z, 0.0)),
-                    -a, a, epsabs=1e-15, epsrel=1e-12)
-    return value
 
 
 MAX_SIZE_M = 0.5  # no part of a tool the Ned2 can carry is larger
@@ -97,8 +87,8 @@ class MagnetSpec:
         The hole's diameter (m).
     grade : str or None
         The NdFeB grade the polarization came from (``GRADES_T``), if any.
-    shape : {"cylinder", "cuboid"}
-        The magnet's shape.
+    shape : str
+        The magnet's shape, a name of ``twin.bench.shapes.SHAPES`` ("cylinder", "cuboid").
     size_m : tuple of 3 float or None
         A cuboid's edges along tool x, y, z (m).
     magnetisation : {"axial", "diametric"}
@@ -113,13 +103,19 @@ class MagnetSpec:
     hole: HoleKind = "radial"
     hole_diameter_m: float = 0.0045
     grade: str | None = "N52"
-    shape: Shape = "cylinder"
+    shape: str = "cylinder"
     size_m: tuple[float, float, float] | None = None  # cuboid edges along tool x, y, z
     magnetisation: Magnetisation = "axial"  # cylinders; a cuboid is always transverse
     magnetisation_axis: Literal["y", "z"] = "y"  # of a transverse magnet, in the tool frame
 
     def __post_init__(self) -> None:
-        self._check_shape()
+        if self.magnetisation not in ("axial", "diametric") or self.magnetisation_axis not in ("y", "z"):
+            raise MagnetSpecError(f"magnetisation must be axial or diametric along tool y or z, got "
+                                  f"{self.magnetisation!r} along {self.magnetisation_axis!r}")
+        shape = shape_of(self.shape)
+        shape.check(self)  # the keys a shape has, before their values
+        for axis, value in zip("xyz", self.size_m or ()):
+            _require_positive(self.shape, f"edge_{axis}_m", value)
         for name in ("diameter_m", "length_m", "polarization_T"):
             _require_positive("magnet", name, getattr(self, name))
         if self.polarization_T > 1.6:
@@ -128,49 +124,30 @@ class MagnetSpec:
         if self.hole not in ("none", "radial", "axial"):
             raise MagnetSpecError(f"magnet hole must be one of none, radial, axial; got {self.hole!r}")
         if self.hole != "none":
-            d = self.hole_diameter_m
-            _require_positive("magnet", "hole_diameter_m", d)
-            limit = min(self.length_m, self.diameter_m) if self.hole == "radial" else self.diameter_m
-            what = "length and diameter" if self.hole == "radial" else "diameter"
-            if d >= limit:
-                raise MagnetSpecError(f"{self.hole} hole of {d * 1e3:.2f} mm does not fit: it must be narrower "
-                                      f"than the magnet {what} ({limit * 1e3:.2f} mm)")
+            if not shape.holes:
+                raise MagnetSpecError(f"a {self.shape} magnet has no fixing hole (hole = \"none\"), got {self.hole!r}")
+            _require_positive("magnet", "hole_diameter_m", self.hole_diameter_m)
+            shape.check_hole(self)
 
-    def _check_shape(self) -> None:
-        if self.shape not in ("cylinder", "cuboid"):
-            raise MagnetSpecError(f"magnet shape must be cylinder or cuboid, got {self.shape!r}")
-        if self.magnetisation not in ("axial", "diametric") or self.magnetisation_axis not in ("y", "z"):
-            raise MagnetSpecError(f"magnetisation must be axial or diametric along tool y or z, got "
-                                  f"{self.magnetisation!r} along {self.magnetisation_axis!r}")
-        if self.shape == "cylinder":
-            if self.size_m is not None:
-                raise MagnetSpecError("a cylinder has a diameter and a length, not size_mm (that is a cuboid's)")
-            return
-        if self.size_m is None or len(self.size_m) != 3:
-            raise MagnetSpecError(f"a cuboid magnet needs size_mm = [a, b, c] (edges along tool x, y, z), got "
-                                  f"{self.size_m!r}")
-        for edge, value in zip("xyz", self.size_m):
-            _require_positive("cuboid", f"edge_{edge}_m", value)
-        if self.hole != "none":
-            raise MagnetSpecError(f"a cuboid magnet has no fixing hole (hole = \"none\"), got {self.hole!r}")
-        if self.magnetisation != "axial":
-            raise MagnetSpecError("a cuboid is magnetised across tool x by its magnetisation_axis; leave "
-                                  "magnetisation unset")
+    @property
+    def shape_class(self):
+        """The ``twin.bench.shapes.MagnetShape`` of this magnet."""
+        return shape_of(self.shape)
 
     @property
     def transverse(self) -> bool:
         """Magnetised across tool x: the field at the sensor depends on the wrist roll."""
-        return self.shape == "cuboid" or self.magnetisation == "diametric"
+        return self.shape_class.transverse(self)
 
     @property
     def extent_x_m(self) -> float:
         """Length along tool x (the stacking pitch)."""
-        return self.size_m[0] if self.shape == "cuboid" else self.length_m
+        return self.shape_class.extent_x_m(self)
 
     @property
     def lateral_radius_m(self) -> float:
         """Largest distance of the magnet's surface from the tool x axis."""
-        return math.hypot(self.size_m[1], self.size_m[2]) / 2 if self.shape == "cuboid" else self.radius_m
+        return self.shape_class.lateral_radius_m(self)
 
     @classmethod
     def from_grade(cls, grade: str, **kw) -> "MagnetSpec":
@@ -186,17 +163,11 @@ class MagnetSpec:
 
     @property
     def outer_volume_m3(self) -> float:
-        if self.shape == "cuboid":
-            return math.prod(self.size_m)
-        return math.pi * self.radius_m**2 * self.length_m
+        return self.shape_class.outer_volume_m3(self)
 
     @property
     def hole_volume_m3(self) -> float:
-        if self.hole == "none":
-            return 0.0
-        if self.hole == "axial":
-            return math.pi * (self.hole_diameter_m / 2) ** 2 * self.length_m
-        return radial_hole_volume(self.hole_diameter_m / 2, self.radius_m)
+        return self.shape_class.hole_volume_m3(self) if self.hole != "none" else 0.0
 
     @property
     def volume_m3(self) -> float:

@@ -24,7 +24,7 @@ PLUGIN_NAME = "magtwin.magnet_field"
 SOURCE = Path(__file__).with_name("native") / "magnet_field.c"
 LIBRARY_NAME = "libmagtwin_magnet_field.so"
 RECORD = 19  # numbers per source record (the C file's RECORD)
-KIND_CYLINDER, KIND_CUBOID, KIND_DIPOLE = 0, 1, 2
+KIND_DIPOLE = 2  # the shapes' kinds are theirs (twin.bench.shapes: plugin_kind)
 SENSOR_NAMES = {"sensor": "B_sensor", "world": "B_world"}
 
 
@@ -94,7 +94,9 @@ def source_records(field, model: str = "exact") -> np.ndarray:
         return np.concatenate([[KIND_DIPOLE], s.centre, np.eye(3).ravel(), np.zeros(3),
                                MU0 / (4 * np.pi) * s.moment_vector])[None]
     dims = np.column_stack([s.dimensions, np.zeros((len(s), 3 - s.dimensions.shape[1]))])
-    kind = KIND_CUBOID if s.kind == "cuboid" else KIND_CYLINDER
+    if s.shape.plugin_kind is None:
+        raise ValueError(f"the field plugin has no kernel for a {s.shape.name} magnet (its field is Python's)")
+    kind = s.shape.plugin_kind
     return np.column_stack([np.full(len(s), kind), s.positions, s.rotations.reshape(-1, 9), dims, s.polarizations])
 
 

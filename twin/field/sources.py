@@ -1,21 +1,14 @@
 """Field of the magnet tool: a functional core on arrays, SI units (m, T, A m^2).
 
 Sources are described in the **magnet frame** (origin at the centre of the stack, axes = tool axes; the
-magnetisation along x for the axial tools, along y or z for the transverse ones). A cuboid tool is its cuboids
-(``CuboidSources``, edges along the magnet axes); a cylinder tool its cylinders, where a hole is modelled as a cylinder of opposite polarization superposed on the magnet:
+magnetisation along x for the axial tools, along y or z for the transverse ones). A tool is the solids its
+magnets' shape gives (``twin.bench.shapes``: a cylinder and its hole, a cuboid), all of one shape, so every
+evaluation of N magnet poses is one call of that shape's magpylib kernel over N x (number of solids) instances:
+no Python loop over poses.
 
-* axial bore: a coaxial cylinder, exactly equal to a 360-degree ``CylinderSegment``;
-* radial cross-hole: a cylinder along magnet y whose length is set so that its volume equals the true hole
-  volume (the intersection of the two cylinders). The moment is then exact; the near field of the hole's two
-  lens-shaped ends is approximated, a negligible effect at working distances (hole volume is 0.2 % of the
-  default magnet).
-
-Every evaluation of N magnet poses is one ``magpylib.func.cylinder_field`` (or ``cuboid_field``) call over
-N x (number of sources) instances: no Python loop over poses.
-
-Derivation (docs/field.md sections 2-3) of the frame handling: a cylinder k sits at x_k with rotation R_k in the magnet frame, the magnet at
-p with rotation R in the world. An observer o is at u_k = R_k^T (R^T (o - p) - x_k) in the cylinder's frame,
-and the field there, B_k(u_k), turns back as B = R sum_k R_k B_k(u_k).
+Derivation (docs/field.md sections 2-3) of the frame handling: a solid k sits at x_k with rotation R_k in the
+magnet frame, the magnet at p with rotation R in the world. An observer o is at u_k = R_k^T (R^T (o - p) - x_k)
+in the solid's frame, and the field there, B_k(u_k), turns back as B = R sum_k R_k B_k(u_k).
 """
 from __future__ import annotations
 
@@ -25,6 +18,7 @@ from typing import Literal
 import numpy as np
 
 from twin.bench.magnet import MU0, ToolSpec
+from twin.bench.shapes import MagnetShape
 from twin.core.lazy import lazy_module
 
 transform = lazy_module("scipy.spatial.transform")  # scipy.spatial costs 0.3 s: imported on first use
@@ -33,31 +27,29 @@ magpy = lazy_module("magpylib")
 
 FieldModel = Literal["exact", "dipole"]
 
-# Rotations taking a magpylib cylinder's local z axis onto magnet-frame axes (+90 deg about y, -90 deg about x),
-# to the last bit as scipy's Rotation gives them (its cos 90 deg is 2.2e-16), without importing scipy.spatial here.
-_C = 2.220446049250313e-16
-_Z_TO_X = np.array([[_C, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, _C]])
-_Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, _C, 1.0], [0.0, -1.0, _C]])
-
-
 @dataclass(frozen=True)
-class CylinderSources:
-    """k solid cylinders in the magnet frame: positions (k,3), rotations (k,3,3), magpylib dimensions
-    (diameter, height) (k,2) and polarizations in each cylinder's own frame (k,3)."""
+class MagnetSources:
+    """k solids of one shape in the magnet frame: positions (k,3), rotations (k,3,3) (solid -> magnet frame),
+    dimensions (k, d) as the shape's magpylib kernel takes them, and polarizations in each solid's own frame
+    (k,3); ``shape`` is their ``twin.bench.shapes.MagnetShape``."""
 
     positions: np.ndarray
     rotations: np.ndarray
     dimensions: np.ndarray
     polarizations: np.ndarray
+    shape: type[MagnetShape]
     centre: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where the dipole model puts the moment
-    kind = "cylinder"
 
     def __len__(self) -> int:
         return len(self.positions)
 
     @property
+    def kind(self) -> str:
+        return self.shape.name
+
+    @property
     def volumes(self) -> np.ndarray:
-        return np.pi * (self.dimensions[:, 0] / 2) ** 2 * self.dimensions[:, 1]
+        return self.shape.volumes(self.dimensions)
 
     @property
     def moment_vector(self) -> np.ndarray:
@@ -66,32 +58,13 @@ class CylinderSources:
         return (pol_magnet * self.volumes[:, None]).sum(0) / MU0
 
 
-@dataclass(frozen=True)
-class CuboidSources(CylinderSources):
-    """k cuboids in the magnet frame: as ``CylinderSources``, with dimensions the three sides (k,3)."""
-
-    kind = "cuboid"
-
-    @property
-    def volumes(self) -> np.ndarray:
-        return np.prod(self.dimensions, axis=1)
-
-
-def _local(R: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """A magnet-frame polarization in a source's own frame (R: source -> magnet), rounding-level terms of the
-    90-degree rotations dropped (so an axial cylinder's polarization is exactly along its axis)."""
-    out = R.T @ J
-    out[np.abs(out) < 1e-12 * np.abs(J).max()] = 0.0
-    return out + 0.0  # no -0.0 in the plugin's configuration
-
-
-def tool_sources(tool: ToolSpec) -> CylinderSources:
+def tool_sources(tool: ToolSpec) -> MagnetSources:
     """The tool's sources in the magnet frame, seated as ``tool.seat`` says."""
     sources = _nominal_sources(tool)
     return sources if tool.seat.is_ideal else seated(sources, tool.seat)
 
 
-def seated(sources: CylinderSources, seat) -> CylinderSources:
+def seated(sources: MagnetSources, seat) -> MagnetSources:
     """``sources`` moved by a ``twin.bench.magnet.MagnetSeat``: every source turned by the tilt about the stack's centre
     and shifted by the offset, every polarization turned by the magnetisation error (in the tilted frame).
 
@@ -101,8 +74,8 @@ def seated(sources: CylinderSources, seat) -> CylinderSources:
                          transform.Rotation.from_rotvec(seat.magnetisation_rotvec).as_matrix())
 
 
-def moved_sources(sources: CylinderSources, offset: np.ndarray, T: np.ndarray, M: np.ndarray,
-                  scale: float = 1.0) -> CylinderSources:
+def moved_sources(sources: MagnetSources, offset: np.ndarray, T: np.ndarray, M: np.ndarray,
+                  scale: float = 1.0) -> MagnetSources:
     """``seated`` with the offset (3,), tilt T (3,3) and magnetisation error M (3,3) as arrays, and every
     polarization times ``scale``: what a calibration fit evaluates for each trial of its parameters."""
     rot = np.einsum("ij,kjl->kil", T, sources.rotations)
@@ -111,51 +84,37 @@ def moved_sources(sources: CylinderSources, offset: np.ndarray, T: np.ndarray, M
                    centre=sources.centre @ T.T + offset)
 
 
-def _nominal_sources(tool: ToolSpec) -> CylinderSources:
+def _nominal_sources(tool: ToolSpec) -> MagnetSources:
+    """Each magnet's solids (its shape's ``sources``) at its place in the stack, centred on the magnet frame."""
     m = tool.magnet
     J = m.polarization_T * tool.polarization_direction  # magnet frame
-    centres = [np.array([(i - (tool.count - 1) / 2) * m.extent_x_m, 0.0, 0.0]) for i in range(tool.count)]
-    if m.shape == "cuboid":
-        k = tool.count
-        return CuboidSources(np.array(centres), np.tile(np.eye(3), (k, 1, 1)), np.tile(m.size_m, (k, 1)),
-                             np.tile(J, (k, 1)))
-    pos, rot, dim, pol = [], [], [], []
-    for centre in centres:
-        pos.append(centre), rot.append(_Z_TO_X), dim.append((m.diameter_m, m.length_m)), pol.append(_local(_Z_TO_X, J))
-        if m.hole == "axial":
-            pos.append(centre), rot.append(_Z_TO_X), dim.append((m.hole_diameter_m, m.length_m))
-            pol.append(_local(_Z_TO_X, -J))
-        elif m.hole == "radial":
-            # Local z of this cylinder is magnet y; magnet x is its local x.
-            length = m.hole_volume_m3 / (np.pi * (m.hole_diameter_m / 2) ** 2)
-            pos.append(centre), rot.append(_Z_TO_Y), dim.append((m.hole_diameter_m, length))
-            pol.append(_local(_Z_TO_Y, -J))
-    return CylinderSources(np.array(pos, float), np.array(rot, float), np.array(dim, float), np.array(pol, float))
+    solids = [solid for i in range(tool.count)
+              for solid in m.shape_class.sources(m, J, np.array([(i - (tool.count - 1) / 2) * m.extent_x_m, 0, 0.0]))]
+    positions, rotations, dimensions, polarizations = (np.array([s[j] for s in solids], float) for j in range(4))
+    return MagnetSources(positions, rotations, dimensions, polarizations, m.shape_class)
 
 
-def cylinder_field(sources: CylinderSources, observers: np.ndarray, magnet_pos: np.ndarray,
+def solid_field(sources: MagnetSources, observers: np.ndarray, magnet_pos: np.ndarray,
                    magnet_rot: np.ndarray) -> np.ndarray:
     """Exact B (T, world frame) at ``observers`` (N,3) for N magnet poses (positions (N,3), rotations (N,3,3)),
-    of cylinders or cuboids (the sources' kind).
+    of solids of any shape (the sources' kernel).
 
-    Observers are moved into each cylinder's own frame here (two small matrix products), so magpylib gets
+    Observers are moved into each solid's own frame here (two small matrix products), so magpylib gets
     sources at the origin with no orientation: this skips N x k scipy Rotation objects, the costliest part of
     a posed call, and leaves one magpylib kernel call for all N x k instances."""
-    return cylinder_fields([(sources, observers, magnet_pos, magnet_rot)])[0]
+    return solid_fields([(sources, observers, magnet_pos, magnet_rot)])[0]
 
 
-def cylinder_fields(cases: list[tuple]) -> list[np.ndarray]:
-    """``cylinder_field`` for several (sources, observers, magnet_pos, magnet_rot) cases of one kind of source
+def solid_fields(cases: list[tuple]) -> list[np.ndarray]:
+    """``solid_field`` for several (sources, observers, magnet_pos, magnet_rot) cases of one kind of source
     in one magpylib kernel call: a kernel call costs about as much as a few thousand instances, so a fit's
     finite-difference trials, each a different geometry, are evaluated together."""
-    kind = {c[0].kind for c in cases}
-    if len(kind) != 1:
-        raise ValueError(f"one kind of source per call, got {sorted(kind)}")
+    shapes = {c[0].shape for c in cases}
+    if len(shapes) != 1:
+        raise ValueError(f"one shape of source per call, got {sorted(s.name for s in shapes)}")
     inputs = [_kernel_inputs(*c) for c in cases]
-    kernel = magpy.func.cuboid_field if kind == {"cuboid"} else magpy.func.cylinder_field
-    B_local = kernel(field="B", observers=np.concatenate([i[0] for i in inputs]),
-                     dimensions=np.concatenate([i[1] for i in inputs]),
-                     polarizations=np.concatenate([i[2] for i in inputs])).reshape(-1, 3)  # one instance: (3,)
+    B_local = shapes.pop().field(np.concatenate([i[0] for i in inputs]), np.concatenate([i[1] for i in inputs]),
+                                 np.concatenate([i[2] for i in inputs])).reshape(-1, 3)  # one instance: (3,)
     out, start = [], 0
     for sources, _, _, magnet_rot in cases:
         n, k = len(magnet_rot), len(sources)
@@ -166,7 +125,7 @@ def cylinder_fields(cases: list[tuple]) -> list[np.ndarray]:
     return out
 
 
-def _kernel_inputs(sources: CylinderSources, observers, magnet_pos, magnet_rot):
+def _kernel_inputs(sources: MagnetSources, observers, magnet_pos, magnet_rot):
     """Observers in each source's own frame, dimensions and polarizations, (N k, 3) or (N k, 2) each."""
     n = len(magnet_pos)
     # einsum, not stacked matmul (2x slower) nor elementwise products and a sum (5x slower), for N 3x3 products
@@ -222,7 +181,7 @@ class ToolField:
 
     Attributes
     ----------
-    sources : CylinderSources
+    sources : MagnetSources
         The magnet's cylinders or cuboids in the magnet frame.
     background_T : ndarray, shape (3,)
         Constant background field, world frame (T).
@@ -240,7 +199,7 @@ class ToolField:
     ((1, 3), True)
     """
 
-    sources: CylinderSources
+    sources: MagnetSources
     background_T: np.ndarray  # world frame
     cache: dict = field(default_factory=dict, compare=False, repr=False)  # derived numbers (twin.field.targets)
 
@@ -266,11 +225,11 @@ class ToolField:
             # magpylib's elliptic-integral loop never ends on a NaN: non-finite poses give NaN without calling it
             ok = np.isfinite(observers).all(1) & np.isfinite(magnet_pos).all(1) & np.isfinite(magnet_rot).all((1, 2))
             if ok.all():  # the usual case: no masked copies of the poses
-                B = cylinder_field(self.sources, observers, magnet_pos, magnet_rot)
+                B = solid_field(self.sources, observers, magnet_pos, magnet_rot)
             else:
                 B = np.full((n, 3), np.nan)
                 if ok.any():
-                    B[ok] = cylinder_field(self.sources, observers[ok], magnet_pos[ok], magnet_rot[ok])
+                    B[ok] = solid_field(self.sources, observers[ok], magnet_pos[ok], magnet_rot[ok])
         elif model == "dipole":
             m_world = np.einsum("nij,j->ni", magnet_rot, self.sources.moment_vector)
             B = dipole_field(m_world, observers, magnet_pos + magnet_rot @ self.sources.centre)

@@ -40,15 +40,6 @@ def _cylinder_along_x(body: mujoco.MjsBody, name: str, radius: float, length: fl
     geom.mass = mass
 
 
-def _box_along_x(body: mujoco.MjsBody, name: str, size, x0: float, mass: float, classname) -> None:
-    geom = body.add_geom(classname)
-    geom.name = name
-    geom.type = mujoco.mjtGeom.mjGEOM_BOX
-    geom.size = [v / 2 for v in size]
-    geom.pos = [x0 + size[0] / 2, 0, 0]
-    geom.mass = mass
-
-
 def tool_spec(tool: ToolSpec) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(asset("mjcf", "magnet_tool.xml")))
     body = spec.body("magnet_tool")
@@ -59,12 +50,14 @@ def tool_spec(tool: ToolSpec) -> mujoco.MjSpec:
     _cylinder_along_x(body, "shaft", h.shaft_diameter_m / 2, h.shaft_length_m, h.flange_thickness_m,
                       h.mass_kg - flange_mass, holder_cls)
     x0 = h.flange_thickness_m + h.shaft_length_m
+    kind, size, quat = m.shape_class.geom(m)
     for i in range(tool.count):
-        if m.shape == "cuboid":
-            _box_along_x(body, f"magnet_{i}", m.size_m, x0 + i * m.extent_x_m, m.mass_kg, magnet_cls)
-        else:
-            _cylinder_along_x(body, f"magnet_{i}", m.radius_m, m.length_m, x0 + i * m.length_m, m.mass_kg,
-                              magnet_cls)
+        geom = body.add_geom(magnet_cls)
+        geom.name = f"magnet_{i}"
+        geom.type = getattr(mujoco.mjtGeom, f"mjGEOM_{kind.upper()}")
+        geom.size, geom.quat = size, quat
+        geom.pos = [x0 + (i + 0.5) * m.extent_x_m, 0, 0]
+        geom.mass = m.mass_kg
     spec.site("magnet").pos = [tool.magnet_offset_m, 0, 0]
     return spec
 
@@ -263,7 +256,7 @@ def build_model(setup: Setup | None = None, field_sensors: bool | None = None) -
     if field_sensors is None:
         from twin.field.plugin import field_engine
 
-        field_sensors = field_engine() == "plugin"
+        field_sensors = field_engine() == "plugin" and setup.tool.magnet.shape_class.plugin_kind is not None
     spec = assembled_spec(setup, field_sensors)
     model = _compile(spec, setup)
     check_finite(model, setup.scene)
