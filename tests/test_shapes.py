@@ -101,7 +101,9 @@ def test_the_sphere_from_the_command_line(sphere, tmp_path, capsys):
     path = tmp_path / "sphere.toml"
     path.write_text(SPHERE_TOOL)
     assert main(["info", "--tool", str(path), "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)["tool"]
+    summary = json.loads(capsys.readouterr().out)
+    info = summary["tool"]
+    assert summary["field_engine"] == "python"
     assert info["magnet_shape"] == "sphere" and info["magnet_diameter_mm"] == pytest.approx(20.0)
     J = 1.30  # N42
     assert info["magnet_moment_Am2"] == pytest.approx(J / 1.25663706127e-6 * math.pi * 0.02**3 / 6, rel=1e-5)
@@ -112,6 +114,10 @@ def test_the_sphere_from_the_command_line(sphere, tmp_path, capsys):
     B_world_mT = _reference_B(twin, np.radians(q_deg)) * 1e3
     B_sensor_mT = twin.sensor_rot.T @ B_world_mT
     assert np.allclose(field["B_sensor_mT"], B_sensor_mT, atol=1e-6)
+    if summary["plugin_library"] is not None:  # the plugin is built, yet a sphere's model cannot carry it
+        assert "no kernel for a sphere" in summary["plugin_unavailable"]
+        assert main(["export-model", "--tool", str(path), "--out", str(tmp_path / "model")]) == 2
+        assert "no kernel for a sphere magnet" in capsys.readouterr().err
 
 
 def test_an_unknown_shape_is_one_line_naming_the_known_ones(tmp_path, capsys):

@@ -52,6 +52,8 @@ def _field_engine(twin) -> dict:
     out = {"field_engine": twin.engine, "plugin_library": str(library) if library else None}
     if library is None:
         out["plugin_unavailable"] = unavailable_reason()
+    elif twin.engine == "python" and twin.setup.tool.magnet.shape_class.plugin_kind is None:
+        out["plugin_unavailable"] = f"the plugin has no kernel for a {twin.setup.tool.magnet.shape} magnet"
     out["ik_engine"] = native_ik.ik_engine()  # the compiled 1-D search of the magnet-pose IK, or numpy
     if out["ik_engine"] == "python":
         out["ik_unavailable"] = native_ik.unavailable_reason()
@@ -68,6 +70,9 @@ def export_model(setup, *, out) -> JobResult:
     if library is None:
         raise ConfigError(f"the field plugin is not available ({unavailable_reason()}): a model without its field "
                           f"sensors would not be the twin, and the twin itself falls back to the Python field path")
+    if setup.tool.magnet.shape_class.plugin_kind is None:
+        raise ConfigError(f"the field plugin has no kernel for a {setup.tool.magnet.shape} magnet: its model cannot "
+                          f"carry the field sensors (the twin evaluates its field in Python)")
     xml = assembled_spec(setup, field_sensors=True).to_xml()
     with OutputFolder(out, "export-model") as tmp:
         atomic_write_text(tmp / "model.xml", xml)
