@@ -1,25 +1,26 @@
 """magtwin: digital twin and hardware bridge for robotic vector-field alignment of spin-based quantum sensors.
 
-The objects a lab needs, importable from here (each documented where it is defined, with its units and frames;
-SI units throughout the Python API: tesla, metres, radians):
+The names a lab script needs are here (``magtwin.__all__``, 30 of them; each documented where it is defined,
+with its units and frames; SI throughout the Python API: tesla, metres, radians):
 
-* the instrument: ``VectorMagnet`` (``set_field(B_T, frame="sensor" | "world" | "nv")``), and
-  ``magtwin.qcodes.RobotVectorMagnet`` for QCoDeS (optional extra ``qcodes``);
-* the twin: ``Twin`` (field at the sensor for joint configurations, batched), ``Setup`` and its parts;
-* targets, IK, design, planning: ``PoseTarget``, ``direction``, ``PoseIK``, ``MagnetIK``, ``FieldDesigner``,
-  ``run_design``, ``run_scan``, ``plan_path``, ``plan_sequence``;
-* plans: ``Plan``, ``Waypoint``, ``Segment`` (``Plan.load`` / ``Plan.save``);
-* hardware: ``connect_robot("sim" | "HOST:PORT", client=...)``, ``connect_hall(...)``, ``SafetyGate``,
-  ``execute_plan``;
-* calibration: ``fit_bench`` (the whole bench: sensor, magnet seat and moment, joint zeros, links, Hall gains),
-  ``design_trajectory`` (its D-optimal trajectory), ``fit_hall`` (the sensor alone), ``write_calibration``,
-  ``load_calibration``, ``apply_calibration``; the NV's closed-loop finish ``nv_finish``;
-* the NV centre: ``transition_frequencies``, ``simulate_spectrum``, ``fit_resonances``, ``fit_nv_axis``;
-* the rehearsal: ``rehearse(experiment) -> Rehearsal``, ``load_experiment``;
-* a moving NV: ``track(magnet, measure_lines, axis0=..., duration_s=..., D_rad2_per_s=...) -> TrackRun``
-  (``steps_from_records`` reads a log back to resume), ``AxisTracker`` (the filter), ``RotatingNV`` (the simulated
-  bench's tumbling NV);
-* the error budget: ``error_budget``, ``ScanPoses``, ``SOURCES``.
+* the instrument: ``VectorMagnet`` (``set_field(B_T, frame="sensor" | "world" | "nv")``), ``FieldUnreachable``;
+* the twin: ``Twin`` (field at the sensor for joint configurations, batched), ``Setup``, ``SensorPose``;
+* targets, IK, design, planning: ``direction``, ``PoseIK``, ``MagnetIK``, ``FieldDesigner``, ``plan_sequence``,
+  ``Stop``, ``Plan``;
+* hardware: ``connect_robot("sim" | "HOST:PORT", client=...)``, ``connect_hall(...)``, ``execute_plan``,
+  ``MotionStopped``;
+* calibration: ``fit_bench`` (the whole bench), ``fit_hall`` (the sensor alone), ``read_hall_data``,
+  ``write_calibration``, ``load_calibration``, ``apply_calibration``; ``fit_nv_axis``; ``error_budget``;
+* whole experiments: ``rehearse(experiment) -> Rehearsal``, ``track(magnet, measure_lines, ...)`` and
+  ``steps_from_records`` (to resume a track from its log);
+* errors: ``MagtwinError`` (every error of ours), ``ConfigError`` (bad input).
+
+Everything else lives in a namespace of its own, each with its ``__all__``: ``magtwin.instrument`` (the
+instrument's results and limits), ``magtwin.workflows`` (rehearsal, tracking, sessions, experiment files),
+``magtwin.qcodes`` (``RobotVectorMagnet``), ``magtwin.env`` (dm_control), ``twin`` and its wings (``twin.bench``,
+``twin.field``, ...), ``bridge.links``, ``bridge.emulators``, ``bridge.runs``, ``calibration.nv``,
+``calibration.bench``, ``calibration.budget`` (``docs/architecture.md`` has the map). The names this namespace
+held before 0.3 still work for one release, with a DeprecationWarning naming their home.
 
 Names load on first use, so ``import magtwin`` (and touching a class) imports neither MuJoCo nor magpylib.
 
@@ -49,48 +50,53 @@ _check_not_shadowed()
 
 from twin._version import __version__  # noqa: E402
 from twin.core.lazy import lazy_names  # noqa: E402 - after the check above
-from twin.core.moved import moved_modules  # noqa: E402
+from twin.core.moved import moved_modules, moved_names  # noqa: E402
 
-__getattr__, __dir__, _public = lazy_names(__name__, {
-    "magtwin.instrument.vector_magnet": ("VectorMagnet", "FieldResult", "FieldReading", "FieldLimits", "FieldUnreachable",
-                           "FieldCheckFailed"),
-    "magtwin.workflows.rehearsal": ("rehearse", "Rehearsal"),
-    "magtwin.workflows.tracking": ("track", "TrackRun", "TrackStep", "steps_from_records"),
-    "magtwin.workflows.experiment": ("Experiment", "load_experiment"),
-    "twin.model.twin": ("Twin", "TwinState"),
-    "twin.bench.setup": ("Setup", "SensorPose", "BasePose", "ArmCorrection"),
-    "twin.bench.magnet": ("ToolSpec", "MagnetSpec", "HolderSpec", "MagnetSeat"),
-    "twin.bench.config": ("load_tool",),
-    "twin.field.sources": ("ToolField", "dipole_field"),
-    "twin.field.targets": ("PoseTarget", "direction", "angles", "pose_for_field"),
-    "twin.model.collision": ("CollisionChecker",),
+_lazy, __dir__, _public = lazy_names(__name__, {
+    "magtwin.instrument.vector_magnet": ("VectorMagnet", "FieldUnreachable"),
+    "magtwin.workflows.rehearsal": ("rehearse",),
+    "magtwin.workflows.tracking": ("track", "steps_from_records"),
+    "twin.model.twin": ("Twin",),
+    "twin.bench.setup": ("Setup", "SensorPose"),
+    "twin.field.targets": ("direction",),
     "twin.kinematics.pose_ik": ("PoseIK",),
     "twin.kinematics.magnet_ik": ("MagnetIK",),
-    "twin.design": ("FieldDesigner", "Design"),
-    "twin.studies.design_grid": ("run_design", "DesignGrid"),
-    "twin.studies.scan": ("run_scan", "ErrorModel", "ScanResult"),
-    "twin.planning.paths": ("plan_path", "time_parameterize", "Trajectory"),
+    "twin.design": ("FieldDesigner",),
     "twin.planning.sequence": ("plan_sequence", "Stop"),
-    "twin.planning.plans": ("Plan", "Waypoint", "Segment", "PlanError"),
+    "twin.planning.plans": ("Plan",),
     "twin.core.errors": ("MagtwinError", "ConfigError"),
     "bridge.connect": ("connect_robot", "connect_hall"),
-    "bridge.safety": ("SafetyGate", "UnsafeMotion"),
-    "bridge.runs.run": ("execute_plan", "Tolerances", "RunResult"),
+    "bridge.runs.run": ("execute_plan",),
     "bridge.motion": ("MotionStopped",),
-    "calibration.bench.sensor_fit": ("fit_hall", "HallCalibration", "read_hall_data"),
-    "calibration.bench.fit": ("fit_bench", "BenchCalibration", "NoiseModel"),
-    "calibration.bench.design": ("design_trajectory", "DesignedTrajectory"),
-    "calibration.nv.finish": ("nv_finish", "NVFinish"),
+    "calibration.bench.sensor_fit": ("fit_hall", "read_hall_data"),
+    "calibration.bench.fit": ("fit_bench",),
     "calibration.calfile": ("write_calibration", "load_calibration", "apply_calibration"),
-    "calibration.nv.spin": ("transition_frequencies", "lines_for_lab_fields", "simulate_spectrum"),
-    "calibration.nv.odmr": ("fit_resonances", "ResonanceFit"),
-    "calibration.nv.axis": ("fit_nv_axis", "NVFit"),
-    "calibration.nv.tracker": ("AxisTracker",),
-    "calibration.nv.motion": ("RotatingNV",),
-    "calibration.budget.monte_carlo": ("error_budget", "ScanPoses"),
-    "calibration.budget.sources": ("SOURCES",),
+    "calibration.nv.axis": ("fit_nv_axis",),
+    "calibration.budget.monte_carlo": ("error_budget",),
 }, modules={"qcodes": "magtwin.qcodes"})
 __all__ = ["__version__", *_public]
+
+# names this namespace held before 0.3, each now in its own namespace (DeprecationWarning for one release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"magtwin.instrument:{n}" for n in ("FieldResult", "FieldReading", "FieldLimits", "FieldCheckFailed")},
+    **{n: f"magtwin.workflows:{n}" for n in ("Rehearsal", "TrackRun", "TrackStep", "Experiment", "load_experiment")},
+    **{n: f"twin:{n}" for n in ("TwinState", "BasePose", "ArmCorrection", "ToolSpec", "MagnetSpec", "HolderSpec",
+                                "MagnetSeat", "load_tool", "ToolField", "dipole_field", "CollisionChecker")},
+    **{n: f"twin.field.targets:{n}" for n in ("PoseTarget", "angles", "pose_for_field")},
+    **{n: f"twin.design:{n}" for n in ("Design",)},
+    **{n: f"twin.studies.design_grid:{n}" for n in ("run_design", "DesignGrid")},
+    **{n: f"twin.studies.scan:{n}" for n in ("run_scan", "ErrorModel", "ScanResult")},
+    **{n: f"twin.planning.paths:{n}" for n in ("plan_path", "time_parameterize", "Trajectory")},
+    **{n: f"twin.planning.plans:{n}" for n in ("Waypoint", "Segment", "PlanError")},
+    **{n: f"bridge.safety:{n}" for n in ("SafetyGate", "UnsafeMotion")},
+    **{n: f"bridge.runs:{n}" for n in ("Tolerances", "RunResult")},
+    **{n: f"calibration.bench:{n}" for n in ("HallCalibration", "BenchCalibration", "NoiseModel", "design_trajectory",
+                                            "DesignedTrajectory")},
+    **{n: f"calibration.nv:{n}" for n in ("nv_finish", "NVFinish", "transition_frequencies", "lines_for_lab_fields",
+                                         "simulate_spectrum", "fit_resonances", "ResonanceFit", "NVFit",
+                                         "AxisTracker", "RotatingNV")},
+    **{n: f"calibration.budget:{n}" for n in ("ScanPoses", "SOURCES")},
+}, fallback=_lazy)
 
 # module paths before 0.3, kept one release (DeprecationWarning; no file at the old path)
 moved_modules(__name__, {

@@ -47,3 +47,41 @@ def test_from_an_old_path_import_a_name_works_in_a_script(tmp_path):
                          text=True, timeout=120, cwd=tmp_path)
     assert out.stdout.split() == ["bridge.runs.run", "calibration.nv.axis", "magtwin.workflows.rehearsal"]
     assert out.stderr.count("DeprecationWarning") == 3 and f"{script}:1" in out.stderr
+
+
+CHECK_NAMES = """
+import importlib, warnings
+import magtwin
+from twin.core.moved import MOVED_NAMES
+bad = []
+for old, target in sorted(MOVED_NAMES.items()):
+    package, _, name = old.rpartition(".")
+    module, _, attr = target.partition(":")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        value = getattr(importlib.import_module(package), name)
+    said = [str(w.message) for w in caught if issubclass(w.category, DeprecationWarning)]
+    if value is not getattr(importlib.import_module(module), attr) or not any(f"{module}.{attr}" in s for s in said):
+        bad.append(f"{old}: {said}")
+    if name in magtwin.__all__ or name in dir(magtwin):
+        bad.append(f"{old} is still listed")
+print(len(MOVED_NAMES), bad)
+"""
+
+
+def test_every_name_magtwin_held_before_is_its_new_homes_object_and_warns_where_it_went():
+    out = subprocess.run([sys.executable, "-c", CHECK_NAMES], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    count, _, bad = out.stdout.strip().partition(" ")
+    assert int(count) >= 50 and bad == "[]", out.stdout
+
+
+def test_the_public_face_is_thirty_names_at_most_each_loading_quietly():
+    import warnings
+
+    import magtwin
+
+    assert len(magtwin.__all__) <= 30
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        assert all(getattr(magtwin, n) is not None for n in magtwin.__all__)

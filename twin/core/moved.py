@@ -36,6 +36,7 @@ class _MovedFinder:
 
 
 MOVED: dict[str, str] = {}  # every old module path a package keeps, to its new one
+MOVED_NAMES: dict[str, str] = {}  # every old "package.name" a package keeps, to its "module:attr"
 
 
 def moved_modules(package: str, moves: dict[str, str]) -> None:
@@ -48,6 +49,8 @@ def moved_modules(package: str, moves: dict[str, str]) -> None:
 def moved_names(package: str, names: dict[str, str], fallback=None):
     """A package's ``__getattr__`` for names it used to hold: ``names`` maps each to ``"module:attr"`` where it
     lives now; any other name goes to ``fallback`` (a package's own lazy ``__getattr__``), or AttributeError."""
+
+    MOVED_NAMES.update({f"{package}.{name}": target for name, target in names.items()})
 
     def __getattr__(name: str):
         if name in names:
