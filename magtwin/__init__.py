@@ -101,13 +101,13 @@ __getattr__ = moved_names(__name__, {
 # module paths before 0.3, kept one release (DeprecationWarning; no file at the old path)
 moved_modules(__name__, {
     "rehearsal": "magtwin.workflows.rehearsal",
-    "rehearse_beyond": "magtwin.workflows.beyond",
+    "rehearse_beyond": "magtwin.jobs.rehearse",
     "session": "magtwin.workflows.session",
     "tracking": "magtwin.workflows.tracking",
     "track_bench": "magtwin.workflows.track_bench",
     "experiment": "magtwin.workflows.experiment",
     "report": "magtwin.workflows.report",
-    "progress": "magtwin.cli.progress",
+    "progress": "twin.core.progress",
     "cli.twin_cmds": "magtwin.cli.twin",
     "cli.bridge_cmds": "magtwin.cli.bridge",
     "cli.calibration_cmds": "magtwin.cli.calibration",

@@ -195,3 +195,29 @@ def test_a_users_calibration_py_next_to_the_script_is_named_in_one_line(tmp_path
     last = out.stderr.strip().splitlines()[-1]
     assert last.startswith("ImportError: magtwin's package 'calibration' is shadowed by")
     assert str(tmp_path / "calibration.py") in last
+
+
+HELPERS = {"__init__", "options", "output"}  # magtwin.cli's own plumbing, no commands
+
+
+def test_each_cli_module_has_its_jobs_module_and_calls_only_it(graph):
+    """``magtwin X`` is ``cli.<group>.cmd_X`` calling ``jobs.<group>``: one module of commands per module of jobs,
+    named alike, each command module using only its own jobs (and the whole experiments below them)."""
+    cli = {p.stem for p in (ROOT / "magtwin" / "cli").glob("*.py")} - HELPERS
+    jobs = {p.stem for p in (ROOT / "magtwin" / "jobs").glob("*.py")} - {"__init__"}
+    assert cli == jobs, f"cli without jobs: {sorted(cli - jobs)}; jobs without cli: {sorted(jobs - cli)}"
+    wrong = [f"magtwin.cli.{g} imports {b}" for g in cli for b in graph[f"magtwin.cli.{g}"]
+             if b.startswith("magtwin.jobs.") and b != f"magtwin.jobs.{g}"]
+    assert not wrong, "\n".join(wrong)
+    for g in cli:
+        tree = ast.parse((ROOT / "magtwin" / "cli" / f"{g}.py").read_text())
+        names = [n.name for n in tree.body if isinstance(n, ast.FunctionDef) and not n.name.startswith("_")]
+        assert "add_commands" in names or g == "scene", f"magtwin/cli/{g}.py declares its commands in add_commands"
+        odd = [n for n in names if n not in ("add_commands", "add_scene_file_commands") and not n.startswith("cmd_")]
+        assert not odd, f"magtwin/cli/{g}.py: public functions are add_commands and cmd_<command>, not {odd}"
+
+
+def test_workflows_and_the_instrument_stay_below_the_commands(graph):
+    wrong = [f"{a} imports {b}" for a, deps in graph.items() for b in deps
+             if a.startswith(("magtwin.workflows", "magtwin.instrument")) and b.startswith(("magtwin.jobs", "magtwin.cli"))]
+    assert not wrong, "\n".join(sorted(wrong))

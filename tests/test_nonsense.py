@@ -41,10 +41,10 @@ def test_a_catalogue_with_two_magnets_of_one_name(tmp_path):
 
 
 def test_an_error_source_set_twice():
-    from magtwin.cli.calibration import source_values
+    from magtwin.cli.calibration import _source_values
 
     with pytest.raises(ConfigError, match="gives hall_noise twice"):
-        source_values(["hall_noise=0.1", "hall_noise=0.2"])
+        _source_values(["hall_noise=0.1", "hall_noise=0.2"])
 
 
 def test_ik_targets_in_metres_where_millimetres_belong(tmp_path):

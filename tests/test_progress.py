@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from magtwin.cli.progress import Progress
+from twin.core.progress import Progress
 
 
 class Terminal(io.StringIO):
@@ -56,10 +56,10 @@ def test_the_long_commands_report_their_stages(tmp_path, quiet_restored):
 
 
 def test_a_stage_without_a_count_shows_its_seconds(quiet_restored):
-    from magtwin.cli.progress import working
+    from twin.core.progress import working
 
     out = Terminal()
-    import magtwin.cli.progress as progress
+    import twin.core.progress as progress
 
     original = progress.Progress.__init__
 

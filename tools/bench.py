@@ -506,7 +506,8 @@ def track(duration_s: float = 600.0) -> dict:
     the same run (ratios to hold), and the same at D = 0.1 in the free scene, where the arm has room at 20 mT."""
     import tempfile
 
-    from magtwin.workflows.track_bench import TrackBench, track_job
+    from magtwin.jobs.rehearse import track as track_job
+    from magtwin.workflows.track_bench import TrackBench
 
     out = {}
     for scene, D in (("confocal", 0.1), ("confocal", 0.42), ("free", 0.1)):
@@ -811,7 +812,8 @@ def _track_moves(duration_s: float = 600.0) -> dict:
     feed-forward (``VectorMagnet(motion="stops")``), the baseline."""
     import tempfile
 
-    from magtwin.workflows.track_bench import TrackBench, track_job
+    from magtwin.jobs.rehearse import track as track_job
+    from magtwin.workflows.track_bench import TrackBench
 
     out = {}
     for key, motion in (("track_move_median_s", "smooth"), ("track_move_median_s_stops", "stops")):

@@ -174,7 +174,7 @@ def measure_track() -> dict:
 def measure_session() -> dict:
     """docs/figures/session.json: ``magtwin session assets/sessions/confocal_5_sites.toml``, as docs/nv.md
     section 8 quotes it."""
-    from magtwin.workflows.session import session_job
+    from magtwin.jobs.rehearse import session as session_job
     from twin.core.assets import asset
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -615,3 +615,12 @@ def _warnings(x: dict, names: list[str], corr: np.ndarray, cond: float) -> list[
         out.append(f"the fitted moment is {tilt:.1f} deg off the magnet's axis: more than a sintered magnet's "
                    f"tolerance (0-7 deg); check the tool file and the data")
     return out
+
+
+def fit_report(cal: "BenchCalibration") -> dict:
+    """The whole-bench fit's parameters in people's units, what it identified, held and cannot see."""
+    rows = cal.report()
+    return {"parameters": rows, "identified": cal.identified,
+            "held": [r["name"] for r in rows if r["status"].startswith("held")],
+            "degenerate": [r["name"] for r in rows if r["status"].startswith("degenerate")],
+            "combinations": list(COMBINATIONS), "scatter": cal.scatter}

@@ -37,7 +37,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not os.environ.get("DISPLAY"):  # pictures (scene build's views) render off-screen without a display
         os.environ.setdefault("MUJOCO_GL", "egl")
     args = build_parser().parse_args(argv)
-    from magtwin.cli.progress import Progress
+    from twin.core.progress import Progress
 
     Progress.quiet = bool(getattr(args, "quiet", False))
     Progress.silent = bool(getattr(args, "json", False))  # nothing beside the JSON but one-line errors

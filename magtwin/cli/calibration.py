@@ -153,11 +153,11 @@ def cmd_calibrate_fit(args) -> int:
 def cmd_budget(args) -> int:
     return emit(args, _jobs().budget(setup_from_args(args), field_T=args.field_mT * 1e-3, step_deg=args.step_deg,
                                      runs=args.runs, seed=args.seed, hall_samples=args.hall_samples,
-                                     values=source_values(args.set), out=args.out, workers=args.workers,
+                                     values=_source_values(args.set), out=args.out, workers=args.workers,
                                      progress=not args.json))
 
 
-def source_values(items: list[str]) -> dict[str, float]:
+def _source_values(items: list[str]) -> dict[str, float]:
     """``NAME=VALUE`` pairs of --set as a dict; ConfigError naming the bad one."""
     from calibration.budget.sources import SOURCE_NAMES, check_values
     from twin.core.errors import ConfigError

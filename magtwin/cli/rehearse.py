@@ -21,11 +21,16 @@ def add_commands(sub) -> None:
     _track_command(sub)
     p = sub.add_parser("session", help="many sites, each with an unknown NV axis: find each, align the field there")
     p.add_argument("session", metavar="SESSION.toml", help="[session] scene, field_mT, seed; [[site]] name, sensor_mm")
-    p.add_argument("--out", required=True, metavar="DIR", help="session.jsonl (one record per site), session.json")
-    p.add_argument("--resume", action="store_true", help="go on with the interrupted session logged in DIR")
+    _logged_output(p, "session.jsonl (one record per site), session.json", "session")
+    p.set_defaults(func=cmd_session)
+
+
+def _logged_output(p, writes: str, what: str) -> None:
+    """--out (required), --resume, --rerun and --json of a command that logs as it goes and can go on."""
+    p.add_argument("--out", required=True, metavar="DIR", help=writes)
+    p.add_argument("--resume", action="store_true", help=f"go on with the interrupted {what} logged in DIR")
     add_rerun(p)
     add_json(p)
-    p.set_defaults(func=cmd_session)
 
 
 def _track_command(sub) -> None:
@@ -46,37 +51,30 @@ def _track_command(sub) -> None:
     p.add_argument("--seed", type=SEED, default=0, help="seed of the NV's path and the noise (default 0)")
     add_robot_options(p)
     p.add_argument("--calibration", metavar="CAL.toml", help="a calibration (magtwin calibrate fit) for the twin")
-    p.add_argument("--out", required=True, metavar="DIR", help="track.json, track.png, track.jsonl, track.rrd")
-    p.add_argument("--resume", action="store_true", help="go on with the interrupted track logged in DIR")
-    add_rerun(p)
-    add_json(p)
+    _logged_output(p, "track.json, track.png, track.jsonl, track.rrd", "track")
     p.set_defaults(func=cmd_track)
 
 
 def cmd_rehearse(args) -> int:
-    from magtwin.workflows.rehearsal import rehearse_job
+    from magtwin.jobs import rehearse as jobs
 
-    return emit(args, rehearse_job(args.experiment, scene=args.scene, out=args.out, rerun=args.rerun, bench=args.bench))
+    return emit(args, jobs.rehearse(args.experiment, scene=args.scene, out=args.out, rerun=args.rerun, bench=args.bench))
 
 
 def cmd_track(args) -> int:
     import math
 
-    from magtwin.workflows.track_bench import TrackBench, track_job
+    from magtwin.jobs import rehearse as jobs
 
-    scene = args.scene or "confocal"
-    if args.setup:
-        from twin.bench.setup_file import SetupOptions, build_setup
-
-        scene = str(build_setup(SetupOptions(setup_file=args.setup, scene=args.scene))[0].scene)
-    bench = TrackBench(scene, math.radians(math.radians(args.diffusion_deg2_per_s)), args.duration_s,
-                       args.odmr_s, args.odmr_noise_MHz * 1e6, tuple(f * 1e-3 for f in args.field_range_mT), args.seed,
-                       tuple(args.axis_deg), args.robot, args.client, args.setup or "", args.calibration or "")
-    return emit(args, track_job(bench, args.out, args.rerun, args.resume, progress=not args.json))
+    bench = jobs.track_bench(args.scene, args.setup, D_rad2_per_s=math.radians(math.radians(args.diffusion_deg2_per_s)),
+                             duration_s=args.duration_s, odmr_s=args.odmr_s, noise_Hz=args.odmr_noise_MHz * 1e6,
+                             field_range_T=tuple(f * 1e-3 for f in args.field_range_mT), seed=args.seed,
+                             axis_deg=tuple(args.axis_deg), robot=args.robot, client=args.client,
+                             calibration=args.calibration or "")
+    return emit(args, jobs.track(bench, args.out, args.rerun, args.resume, progress=not args.json))
 
 
 def cmd_session(args) -> int:
-    from magtwin.workflows.session import session_job
+    from magtwin.jobs import rehearse as jobs
 
-    return emit(args, session_job(args.session, args.out, args.resume, progress=not args.json,
-                                     rerun=args.rerun))
+    return emit(args, jobs.session(args.session, args.out, args.resume, progress=not args.json, rerun=args.rerun))

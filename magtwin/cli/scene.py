@@ -94,7 +94,7 @@ def cmd_scene_accept(args) -> int:
 
 
 def cmd_scene_register(args) -> int:
-    from magtwin.cli.progress import Progress
+    from twin.core.progress import Progress
 
     bar = Progress("touching features")
     result = _jobs().scene_register(args.scene_file, robot=args.robot, client=args.client,

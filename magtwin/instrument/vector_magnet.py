@@ -43,10 +43,9 @@ from twin.bench.ned2 import HOME
 from twin.bench.setup import Setup
 from twin.core.assets import magtwin_home
 from twin.core.errors import ConfigError, MagtwinError
-from twin.core.rotations import angle_between
 from twin.design import FieldDesigner
 from twin.design.auto import first_within
-from twin.design.base import choose
+from twin.design.base import FieldMatch, choose
 from twin.design.methods import ORDER
 from twin.field.targets import direction
 from twin.model.twin import Twin
@@ -62,8 +61,9 @@ MAX_HALL_SAMPLES = 4096  # a minute of the kit's stream: more is a mistake, not 
 
 
 @dataclass(frozen=True)
-class FieldResult:
-    """What a ``set_field`` achieved (sensor frame, tesla).
+class FieldResult(FieldMatch):
+    """What a ``set_field`` achieved (sensor frame, tesla): a ``FieldMatch`` of the calibrated twin's prediction
+    at the measured joints against the target.
 
     Attributes
     ----------
@@ -91,13 +91,23 @@ class FieldResult:
     seconds: float
     refine: object = None
 
+    ok = True  # a result is always of a reached pose (FieldMatch's errors are nan otherwise)
+
+    @property
+    def B_target(self) -> np.ndarray:  # FieldMatch's names
+        return self.B_target_T
+
+    @property
+    def B_achieved(self) -> np.ndarray:
+        return self.B_predicted_T
+
     @property
     def angle_error_deg(self) -> float:
-        return float(np.degrees(angle_between(self.B_predicted_T, self.B_target_T)))
+        return math.degrees(self.angle_error_rad)
 
     @property
     def magnitude_error_T(self) -> float:
-        return float(abs(np.linalg.norm(self.B_predicted_T) - np.linalg.norm(self.B_target_T)))
+        return self.amplitude_error_T
 
     @property
     def within_tolerance(self) -> bool:

@@ -2,8 +2,11 @@
 these and prints the ``JobResult``. Arguments are SI (m, T, rad); results are in people's units (mm, mT, deg),
 the units in the key names, as the command's ``--json`` prints them.
 
-Modules: ``twin_jobs`` (info, field, ik, scan, ramp, workspace, collisions, plan, design, scene import, export),
-``bridge_jobs`` (emulators, run, teach, run logs), ``calibration_jobs`` (ODMR, NV, Hall calibration).
+Modules, one per module of ``magtwin.cli`` and named as it (the command ``magtwin X`` is ``cli.<group>.cmd_X``
+calling ``jobs.<group>.X``): ``twin`` (info, field, ik, scan, ramp, workspace, collisions, plan, design,
+export-model), ``scene`` (scene files: import, build, check, move, add, touch, register), ``place`` (the setup
+search), ``sweep`` (the wrist-roll sweep), ``calibration`` (ODMR, NV, the Hall calibration, the error budget),
+``bridge`` (emulators, run, teach, run logs) and ``rehearse`` (rehearse, track, session).
 """
 from __future__ import annotations
 

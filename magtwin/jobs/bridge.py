@@ -15,10 +15,10 @@ from bridge.runs.log import HALL_CSV_HEADER, is_hall_csv, run_summary, waypoint_
 from bridge.runs.run import Tolerances, execute_plan, prepare_run
 from bridge.runs.teach import TeachSession
 from bridge.safety import SafetyGate
-from magtwin.cli.progress import Progress
 from magtwin.jobs import JobResult
 from twin.core.errors import ConfigError, MagtwinError
 from twin.core.io import OutputFolder, check_replaceable, write_csv
+from twin.core.progress import Progress
 from twin.model.recording import Recorder
 from twin.model.twin import Twin
 from twin.model.web_viewer import is_web_target, parse_web_target

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration.bench.design import design_trajectory
-from calibration.bench.fit import BY_NAME, COMBINATIONS, NoiseModel, fit_bench
+from calibration.bench.fit import BY_NAME, NoiseModel, fit_bench, fit_report
 from calibration.bench.sensor_fit import check_calibration_data, fit_hall, read_hall_data
 from calibration.budget.monte_carlo import ScanPoses, error_budget, match_paper
 from calibration.budget.report import agrees, budget_figure, budget_report, budget_summary, budget_table
@@ -16,11 +16,11 @@ from calibration.errors import DataError
 from calibration.nv.axis import fit_nv_axis, read_nv_points
 from calibration.nv.odmr import fit_resonances, is_spectrum_csv, read_spectrum
 from calibration.nv.spin import field_magnitude, polar_angle, simulate_spectrum, transition_frequencies
-from magtwin.cli.progress import Progress, working
 from magtwin.jobs import JobResult
 from magtwin.jobs.twin import _grid, _twin
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, check_replaceable, write_csv, write_json
+from twin.core.progress import Progress, working
 from twin.model.twin import Twin
 from twin.planning.plans import is_plan_file
 from twin.planning.sequence import plan_sequence
@@ -123,7 +123,7 @@ def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=Non
               "residual_rms_after_mT": cal.residual_rms_after_T * 1e3, "n_points": cal.n_points,
               "warnings": cal.warnings, "calibration_file": str(path)}
     if model != "sensor":
-        report |= bench_fit_report(cal)
+        report |= fit_report(cal)
     return JobResult(report, _fit_line(cal, report), Path(path), notes=list(cal.warnings) + _perfect_bench(quick, noise))
 
 
@@ -136,15 +136,6 @@ def _perfect_bench(quick, noise) -> list[str]:
     return [f"the nominal twin predicts these readings within their noise ({quick.residual_rms_before_T * 1e3:.3f} mT "
             f"RMS): this bench has no error to calibrate (the simulated arm of magtwin run --robot sim reads the twin "
             f"itself); calibrate on the real arm, or rehearse on a simulated bench with errors (magtwin rehearse)"]
-
-
-def bench_fit_report(cal) -> dict:
-    """The whole-bench fit's parameters in people's units, what it identified, held and cannot see."""
-    rows = cal.report()
-    return {"parameters": rows, "identified": cal.identified,
-            "held": [r["name"] for r in rows if r["status"].startswith("held")],
-            "degenerate": [r["name"] for r in rows if r["status"].startswith("degenerate")],
-            "combinations": list(COMBINATIONS), "scatter": cal.scatter}
 
 
 def _fit_line(cal, report: dict) -> str:

@@ -10,7 +10,6 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from magtwin.cli.progress import Progress
 from magtwin.jobs import JobResult
 from magtwin.jobs.twin import _grid, sphere_ranges
 from twin.bench.config import tool_toml
@@ -18,6 +17,7 @@ from twin.bench.setup import BasePose
 from twin.bench.setup_file import setup_file_text
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, atomic_write_text, write_csv, write_json
+from twin.core.progress import Progress
 from twin.design.methods import ORDER, QUICK_ORDER
 from twin.model.assembly import scene_xml
 from twin.placement.catalogue import default_catalogue, read_catalogue

@@ -26,7 +26,7 @@ from twin.model.scene_file import (
 def scene_build(scene_file, *, out, views: bool = True) -> JobResult:
     """Build a scene file into ``out/scene.xml`` (with ``scene.json``, ``scene.rrd`` and ``views/*.png``): a bar
     over the parts while they are decomposed (or read from the cache)."""
-    from magtwin.cli.progress import Progress
+    from twin.core.progress import Progress
 
     bar = Progress("scene build: parts", len(read_scene_file(scene_file).parts))
     try:

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from magtwin.cli.progress import working
 from magtwin.jobs import JobResult
 from twin.bench.targets_file import read_magnet_targets
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, atomic_write_text, check_replaceable, write_csv, write_json
+from twin.core.progress import working
 from twin.design import FieldDesigner
 from twin.design.methods import METHODS
 from twin.field.plugin import plugin_library, unavailable_reason
@@ -99,7 +99,7 @@ def _export_readme(library_name: str) -> str:
 @contextmanager
 def _bar(stage: str, total: int, shown: bool):
     """A progress bar for one stage (or None when not ``shown``), closed with its "done" line."""
-    from magtwin.cli.progress import Progress
+    from twin.core.progress import Progress
 
     bar = Progress(stage, total) if shown else None
     yield bar

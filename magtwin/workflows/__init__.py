@@ -1,7 +1,8 @@
-"""Whole experiments on a bench, each an importable function a command (``magtwin.jobs``) calls.
+"""Whole experiments on a bench, each an importable function a command calls (``magtwin.jobs.rehearse``, which
+also runs the experiments beyond the paper). Imports: twin, calibration, bridge and ``magtwin.instrument``;
+never ``magtwin.jobs`` or ``magtwin.cli`` (they are above).
 
 * ``rehearsal``: ``rehearse``, the seed paper's whole experiment on the simulated bench, in typed stages;
-* ``beyond``: the experiments beyond the paper (``[experiment] kind``) for ``magtwin rehearse --experiment``;
 * ``experiment``: experiment files (TOML), validated (``load_experiment``);
 * ``report``: the rehearsal's report for people;
 * ``tracking``: ``track``, following a tumbling NV with the field;
@@ -16,6 +17,6 @@ __getattr__, __dir__, __all__ = lazy_names(__name__, {
     "magtwin.workflows.rehearsal": ("rehearse", "Rehearsal"),
     "magtwin.workflows.experiment": ("Experiment", "load_experiment"),
     "magtwin.workflows.tracking": ("track", "TrackRun", "TrackStep", "steps_from_records"),
-    "magtwin.workflows.track_bench": ("TrackBench",),
-    "magtwin.workflows.session": ("run_session", "load_session", "SessionFile"),
+    "magtwin.workflows.track_bench": ("TrackBench", "run_track"),
+    "magtwin.workflows.session": ("run_session", "run_session_file", "load_session", "SessionFile"),
 })

@@ -29,7 +29,7 @@ from bridge.hall import SimHall, TemperatureDrift
 from bridge.runs.log import read_records
 from bridge.runs.run import Tolerances, execute_plan
 from calibration.bench.design import design_trajectory
-from calibration.bench.fit import NoiseModel, fit_bench
+from calibration.bench.fit import NoiseModel, fit_bench, fit_report
 from calibration.bench.model import draw_truth
 from calibration.budget.monte_carlo import ScanPoses, monte_carlo
 from calibration.budget.sources import BR_TEMPERATURE_COEFF_PER_K, SOURCE_NAMES, check_values
@@ -37,15 +37,13 @@ from calibration.calfile import apply_calibration, load_calibration, write_calib
 from calibration.nv.axis import angular_error
 from calibration.nv.finish import nv_finish
 from calibration.nv.workflow import NVExperiment, run_adaptive
-from magtwin.cli.progress import Progress
-from magtwin.jobs import JobResult
-from magtwin.jobs.calibration import bench_fit_report
 from magtwin.workflows.experiment import Experiment, load_experiment
 from magtwin.workflows.report import PAPER, report_markdown
 from twin.bench.config import load_tool
 from twin.bench.hall_model import HallModel
 from twin.bench.setup import SensorPose, Setup
 from twin.core.io import OutputFolder, atomic_write_text, write_json
+from twin.core.progress import Progress
 from twin.core.rotations import angle_between
 from twin.design import FieldDesigner, similarity
 from twin.design.methods import QUICK_ORDER
@@ -83,7 +81,7 @@ class CalibrationStage:
                "residual_rms_after_mT": self.fit.residual_rms_after_T * 1e3,
                "rotation_error_deg": float(np.degrees(np.linalg.norm(rot - np.radians(t["sensor_rotation_deg"])))),
                "warnings": self.fit.warnings, "truth": t}
-        report = bench_fit_report(self.fit)
+        report = fit_report(self.fit)
         return out | {k: report[k] for k in ("identified", "held", "degenerate", "scatter", "parameters")}
 
 
@@ -562,30 +560,3 @@ def _final_result(bench: Bench, rec: dict, axis_true, method, stopped) -> FinalS
     holding = bench.robot.holding_torques() if hasattr(bench.robot, "holding_torques") else None
     return FinalStage(True, method, stopped, float(np.degrees(angular_error(B_true, axis_sensor))), magnitude,
                       abs(magnitude - bench.exp.targets.final_field_mT), list(rec["B_meas_mT"]), holding)
-
-
-def rehearse_job(experiment_path=None, *, scene=None, out="rehearsal", rerun=None, bench=None):
-    """The rehearse command: a JobResult with the summary and the lines it prints."""
-    exp = load_experiment(experiment_path, scene=scene, bench=bench)
-    if exp.experiment.kind != "paper":
-        from magtwin.workflows.beyond import beyond_job
-
-        return beyond_job(exp, out)
-    r = rehearse(exp, out, recorder_target=rerun)
-    s = r.summary()
-    c, sc, a, f = s["calibration"], s["scan"], s["nv"]["adaptive"], s["final"]
-    lines = [f"rehearsal on the {c['bench']} bench in {s['seconds']:.0f} s -> {Path(out) / 'report.md'}",
-             f"  calibration: {len(c['identified'])} parameters of the whole bench fitted; alpha_y offset "
-             f"{c['rotation_offset_deg'][1]:.2f} deg (true {c['rotation_true_deg'][1]:.2f}), residual "
-             f"{c['residual_rms_before_mT']:.2f} -> {c['residual_rms_after_mT']:.3f} mT",
-             f"  octant: coverage {100 * sc['coverage']['auto']:.0f} % (axis-aligned {100 * sc['coverage']['axis']:.0f} %), "
-             f"measured mean angular error {_fmt(sc['angle_error_deg_mean'])} deg",
-             f"  NV: adaptive {a['n_points']} ODMR points, error {_fmt(a['error_deg'])} deg"]
-    if f.get("ok"):
-        lines.append(f"  final: field {f['angle_to_nv_axis_deg']:.2f} deg from the NV axis, |B| error "
-                     f"{f['magnitude_error_mT']:.3f} mT")
-    return JobResult(s, "\n".join(lines))
-
-
-def _fmt(x, digits=2) -> str:
-    return "n/a" if x is None else f"{x:.{digits}f}"

@@ -5,7 +5,8 @@ PAPER = {"angle_error_deg_mean": 2.9, "angle_error_deg_mode": 2.3, "similarity":
          "alpha_y_offset_deg": 15.0}
 
 
-def _fmt(x, digits=2) -> str:
+def number_or_na(x, digits=2) -> str:
+    """``x`` to ``digits`` decimals, or n/a for a number a run did not make (None)."""
     return "n/a" if x is None else f"{x:.{digits}f}"
 
 
@@ -16,9 +17,9 @@ def _expected_rows(expected: dict) -> list[str]:
                       ("real_bench", "a real bench's documented error sources")):
         e = expected.get(key)
         if e:
-            rows.append(f"| mean angular error, expected from the error budget with {what} (deg) | {_fmt(e['mean_deg'])} "
-                        f"(benches {_fmt(e['bench_mean_deg_p05'])}-{_fmt(e['bench_mean_deg_p95'])}, p95 "
-                        f"{_fmt(e['p95_deg'])}) | `magtwin budget` |")
+            rows.append(f"| mean angular error, expected from the error budget with {what} (deg) | {number_or_na(e['mean_deg'])} "
+                        f"(benches {number_or_na(e['bench_mean_deg_p05'])}-{number_or_na(e['bench_mean_deg_p95'])}, p95 "
+                        f"{number_or_na(e['p95_deg'])}) | `magtwin budget` |")
     return rows
 
 
@@ -42,15 +43,15 @@ def report_markdown(s: dict) -> str:
              f"and fitted, {len(c.get('held', []))} held at nominal (the data cannot separate them), the rest "
              f"degenerate (`docs/calibration.md` section 3).", "",
              "| quantity | fitted | true (bench) | paper |", "|---|---|---|---|",
-             f"| alpha_y offset (deg) | {_fmt(c['rotation_offset_deg'][1])} +- {_fmt(c['rotation_sigma_deg'][1])} | "
-             f"{_fmt(c['rotation_true_deg'][1])} | {PAPER['alpha_y_offset_deg']:g} |",
-             f"| alpha_z offset (deg) | {_fmt(c['rotation_offset_deg'][2])} +- {_fmt(c['rotation_sigma_deg'][2])} | "
-             f"{_fmt(c['rotation_true_deg'][2])} | non-zero, varying |",
+             f"| alpha_y offset (deg) | {number_or_na(c['rotation_offset_deg'][1])} +- {number_or_na(c['rotation_sigma_deg'][1])} | "
+             f"{number_or_na(c['rotation_true_deg'][1])} | {PAPER['alpha_y_offset_deg']:g} |",
+             f"| alpha_z offset (deg) | {number_or_na(c['rotation_offset_deg'][2])} +- {number_or_na(c['rotation_sigma_deg'][2])} | "
+             f"{number_or_na(c['rotation_true_deg'][2])} | non-zero, varying |",
              f"| sensor position offset (mm) | {_vec(c['position_offset_mm'])} | {_vec(c['position_true_mm'])} | - |",
-             f"| polarization scale | {_fmt(c['polarization_scale'], 4)} | {_fmt(c['polarization_true'], 4)} | - |",
-             f"| moment off the magnet axis (deg) | {_fmt(c.get('moment_tilt_deg'))} | "
-             f"{_fmt(c.get('moment_tilt_true_deg'))} | - |",
-             f"| residual RMS (mT) | {_fmt(c['residual_rms_before_mT'], 3)} -> {_fmt(c['residual_rms_after_mT'], 3)} | - | - |",
+             f"| polarization scale | {number_or_na(c['polarization_scale'], 4)} | {number_or_na(c['polarization_true'], 4)} | - |",
+             f"| moment off the magnet axis (deg) | {number_or_na(c.get('moment_tilt_deg'))} | "
+             f"{number_or_na(c.get('moment_tilt_true_deg'))} | - |",
+             f"| residual RMS (mT) | {number_or_na(c['residual_rms_before_mT'], 3)} -> {number_or_na(c['residual_rms_after_mT'], 3)} | - | - |",
              "", "The sensor position absorbs what the held parameters (some link offsets, a joint zero) do at "
              "these poses: it is the position that predicts the field, not only the chip's.",
              "", "![calibration](calibration.png)", "",
@@ -59,12 +60,12 @@ def report_markdown(s: dict) -> str:
              f"{t['field_mT']:g} mT; each pose measured open loop with {s['experiment']['noise']['hall_samples']}-sample "
              f"Hall readings.", "",
              "| quantity | rehearsal | paper |", "|---|---|---|",
-             f"| coverage (of the octant's solid angle), axis-aligned poses | {_fmt(100 * sc['coverage']['axis'], 0)} % | limited subset |",
-             f"| coverage (of the octant's solid angle), auto (axis + field-IK) | {_fmt(100 * sc['coverage']['auto'], 0)} % | - |",
-             f"| mean angular error, measured (deg) | {_fmt(sc['angle_error_deg_mean'])} | "
+             f"| coverage (of the octant's solid angle), axis-aligned poses | {number_or_na(100 * sc['coverage']['axis'], 0)} % | limited subset |",
+             f"| coverage (of the octant's solid angle), auto (axis + field-IK) | {number_or_na(100 * sc['coverage']['auto'], 0)} % | - |",
+             f"| mean angular error, measured (deg) | {number_or_na(sc['angle_error_deg_mean'])} | "
              f"{PAPER['angle_error_deg_mean']} (after its Fig. 2A frame correction, no twin calibration) |",
              *_expected_rows(sc.get("expected_accuracy") or {}),
-             f"| mean similarity S | {_fmt(sc['similarity_mean'], 3)} | {PAPER['similarity']} (one example) |",
+             f"| mean similarity S | {number_or_na(sc['similarity_mean'], 3)} | {PAPER['similarity']} (one example) |",
              "", "![design](design.png)", "",
              "## 3. NV orientation (Fig. 4F-G)", "",
              "| run | ODMR points | error vs truth (deg) | 1-sigma (deg) |", "|---|---|---|---|"]
@@ -72,17 +73,17 @@ def report_markdown(s: dict) -> str:
         r = nv[name]
         pts = r.get("n_poses", r.get("n_points"))
         amb = " (ambiguous)" if r.get("ambiguous") else ""
-        lines.append(f"| {name.replace('_', ' ')} | {pts} | {_fmt(r.get('error_deg'))}{amb} | {_fmt(r.get('sigma_deg'))} |")
+        lines.append(f"| {name.replace('_', ' ')} | {pts} | {number_or_na(r.get('error_deg'))}{amb} | {number_or_na(r.get('sigma_deg'))} |")
     lines += ["", "Paper: six poses, alpha_z = 64.1 +- 0.4 deg, alpha_y = 97.6 +- 0.7 deg (no truth to compare).", "",
               "![nv](nv.png)", "",
               f"## 4. Final pose: {t['final_field_mT']:g} mT along the fitted NV axis", "",
               "| quantity | open loop | after the NV finish |", "|---|---|---|",
-              f"| angle between the field and the true NV axis (deg) | {_fmt((f.get('open_loop') or {}).get('angle_to_nv_axis_deg'))} "
-              f"| {_fmt(f.get('angle_to_nv_axis_deg'))} |",
-              f"| magnitude error (mT) | {_fmt((f.get('open_loop') or {}).get('magnitude_error_mT'), 3)} | "
-              f"{_fmt(f.get('magnitude_error_mT'), 3)} |",
-              f"| uncertainty of the fitted NV axis, 1 sigma (deg) | {_fmt(nv['adaptive'].get('sigma_deg'))} | "
-              f"{_fmt((f.get('finish') or {}).get('sigma_deg'))} |", "",
+              f"| angle between the field and the true NV axis (deg) | {number_or_na((f.get('open_loop') or {}).get('angle_to_nv_axis_deg'))} "
+              f"| {number_or_na(f.get('angle_to_nv_axis_deg'))} |",
+              f"| magnitude error (mT) | {number_or_na((f.get('open_loop') or {}).get('magnitude_error_mT'), 3)} | "
+              f"{number_or_na(f.get('magnitude_error_mT'), 3)} |",
+              f"| uncertainty of the fitted NV axis, 1 sigma (deg) | {number_or_na(nv['adaptive'].get('sigma_deg'))} | "
+              f"{number_or_na((f.get('finish') or {}).get('sigma_deg'))} |", "",
               "The NV finish (`calibration.nv.finish`) probes fields 30 deg around the axis and refits it from the "
               "NV's own lines; it turns the field only when the misalignment it sees is significant, and corrects "
               "the magnitude from the lines' absolute |B|.", ""]

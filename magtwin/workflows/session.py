@@ -32,14 +32,13 @@ from bridge.runs.log import RunLog, inputs_digest, next_attempt_dir, open_resuma
 from calibration.calfile import apply_calibration, load_calibration
 from calibration.nv.axis import angular_error
 from calibration.nv.workflow import NVExperiment, run_adaptive
-from magtwin.cli.progress import Progress
 from magtwin.instrument.vector_magnet import VectorMagnet
-from magtwin.jobs import JobResult
 from magtwin.workflows.tracking import arm_clock_s, set_first_reachable
 from twin.bench.config import format_validation_error
 from twin.bench.setup import SensorPose, Setup
 from twin.core.errors import ConfigError
 from twin.core.io import write_json
+from twin.core.progress import Progress
 from twin.core.rotations import fibonacci_sphere
 from twin.core.textfiles import read_toml
 from twin.design import FieldDesigner
@@ -255,8 +254,9 @@ def _watching(target, setup, robot):
     return recorder, recorder.watch(twin, robot.joints, field=False)  # the field is each site's own sensor's
 
 
-def session_job(path, out, resume: bool = False, progress: bool = False, rerun=None):
-    """``magtwin session``: session.jsonl (one record per finished site, append-only), session.json."""
+def run_session_file(path, out, resume: bool = False, progress: bool = False, rerun=None) -> dict:
+    """The session file at ``path`` run into ``out``: session.jsonl (one record per finished site, append-only),
+    session.json; its summary."""
     spec = load_session(path)
     digest = inputs_digest(spec.model_dump())
     records = open_resumable_folder(Path(out), "session.jsonl", "session", digest, resume)
@@ -266,8 +266,4 @@ def session_job(path, out, resume: bool = False, progress: bool = False, rerun=N
         summary = run_session(spec, Path(out), records, log, Progress("session: sites") if progress else None,
                               rerun)
     write_json(Path(out) / "session.json", summary)
-    worst = max(s["field_angle_deg"] for s in summary["sites"])
-    line = (f"{len(summary['sites'])} sites in the order {' '.join(summary['order'])}: every axis within 1 deg "
-            f"{summary['all_axes_within_1deg']}, worst field {worst:.2f} deg from its axis; motion "
-            f"{summary['motion_s']:.1f} s (listed order {summary['listed_order_motion_s']:.1f} s)")
-    return JobResult(summary, line, Path(out))
+    return summary

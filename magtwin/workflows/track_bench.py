@@ -6,16 +6,15 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from bridge.links.clients import DEFAULT_CLIENT
 from bridge.runs.log import RunLog, inputs_digest, next_attempt_dir, open_resumable_folder
 from calibration.calfile import apply_calibration, load_calibration
 from calibration.nv.motion import RotatingNV, diffuse
 from calibration.nv.tracker import lines_at
 from magtwin.instrument.vector_magnet import VectorMagnet
-from magtwin.jobs import JobResult
 from magtwin.workflows.tracking import (
     TrackRun,
     arm_clock_s,
@@ -39,8 +38,6 @@ from twin.model.twin import Twin
 SPEED = 0.5  # of the arm's maximum joint speed: the bridge's cap
 DEFAULT_AXIS_DEG = (50.0, 40.0)  # alpha_y, alpha_z of the hidden NV at the start (inside the confocal octant)
 
-if TYPE_CHECKING:
-    from magtwin.jobs import JobResult
 
 
 class SimODMR:
@@ -77,7 +74,7 @@ class TrackBench:
     seed: int = 0
     axis_deg: tuple = DEFAULT_AXIS_DEG
     robot: str = "sim"
-    client: str = "pyniryo"
+    client: str = DEFAULT_CLIENT
     setup_file: str = ""  # a setup .toml (e.g. magtwin place's best_setup.toml): base pose and magnet; scene wins
     calibration: str = ""  # a cal.toml applied to the twin the tracker designs with
     motion: str = "smooth"  # the VectorMagnet's ("stops": the benchmark's rest-to-rest baseline)
@@ -239,7 +236,7 @@ class _StepProgress:
             return
         if record["strategy"] != self.strategy:
             self.close()
-            from magtwin.cli.progress import Progress
+            from twin.core.progress import Progress
 
             self.strategy, self.bar = record["strategy"], Progress(f"track: {record['strategy']}",
                                                                     int(math.ceil(self.duration_s)))
@@ -251,9 +248,9 @@ class _StepProgress:
         self.bar = None
 
 
-def track_job(bench: TrackBench, out, rerun=None, resume: bool = False, progress: bool = False) -> "JobResult":
-    """``magtwin track``: the tracker and its baselines on the simulated bench. ``out`` gets track.jsonl (every
-    step, append-only and fsynced, as it happens), each strategy's session log, and at the end track.json,
+def run_track(bench: TrackBench, out, rerun=None, resume: bool = False, progress: bool = False) -> tuple[dict, list]:
+    """The tracker and its baselines on the simulated bench: ``(summary, notes)``. ``out`` gets track.jsonl
+    (every step, append-only and fsynced, as it happens), each strategy's session log, and at the end track.json,
     track.png and track.rrd. ``resume``: go on with the log an interrupted run left in ``out`` (refused for
     other arguments). ``progress``: a bar per strategy on stderr."""
     check_bench(bench)
@@ -275,9 +272,6 @@ def track_job(bench: TrackBench, out, rerun=None, resume: bool = False, progress
                                           f"{bench.duration_s:g} s, ODMR {bench.odmr_s:g} s")
     _record(runs, bench, rerun or out / "track.rrd")
     write_json(out / "track.json", summary)
-    line = (f"{summary['n_steps']} steps over {bench.duration_s:g} s: field to NV axis mean {summary['mean_angle_deg']:.2f}"
-            f" / p95 {summary['p95_angle_deg']:.2f} deg (hold {summary['hold_mean_angle_deg']:.2f}, re-fit "
-            f"{summary['refit_mean_angle_deg']:.2f}); true axis within 2 sigma {100 * summary['cone_coverage_2sigma']:.0f} %")
     notes = [f"resumed after {summary['resumed_steps']} logged steps: a continuation of the same NV path, not the "
              f"uninterrupted run bit for bit (the filter's particles, the ODMR noise stream and the arm restart; "
              f"docs/nv.md section 7)"] if summary["resumed_steps"] else []
@@ -285,7 +279,7 @@ def track_job(bench: TrackBench, out, rerun=None, resume: bool = False, progress
     if passed_over:
         notes.append(f"{passed_over} candidate field(s) had a free pose but no path there that the safety gate "
                      f"passed: each was passed over for the next candidate (the 'skipped' records of track.jsonl)")
-    return JobResult(summary, line, out, notes=notes)
+    return summary, notes
 
 
 def _header(bench: TrackBench) -> dict:

@@ -8,9 +8,9 @@ import numpy as np
 from twin.core.parallel import map_ordered
 from twin.design import Design, FieldDesigner, choose
 from twin.design.methods import ORDER
-from twin.field.targets import direction, solid_angles
+from twin.field.targets import direction
 from twin.planning.sequence import Stop
-from twin.studies.scan import check_grid_size, meander
+from twin.studies.scan import DirectionGrid, check_grid_size, meander
 
 COVERAGE_S = 0.95
 COVERAGE_ANGLE_DEG = 1.0
@@ -33,28 +33,18 @@ class DesignPoint:
 
 
 @dataclass
-class DesignGrid:
-    """The designs of a grid of field directions.
+class DesignGrid(DirectionGrid):
+    """The designs of a grid of field directions (a ``DirectionGrid``).
 
     Attributes
     ----------
-    alpha_y, alpha_z : ndarray
-        The grid's angles (rad).
     field_T : float
         |B| of every target (T).
     points : list of DesignPoint
         One per target, in the order visited (a meander).
     """
-    alpha_y: np.ndarray
-    alpha_z: np.ndarray
     field_T: float
     points: list[DesignPoint] = field(default_factory=list)
-
-    def solid_angles(self) -> np.ndarray:
-        """The solid angle (sr) each point stands for, in the order of ``points`` (docs/field.md section 9)."""
-        cells = solid_angles(self.alpha_y, self.alpha_z)
-        index = {(float(y), float(z)): (i, j) for i, y in enumerate(self.alpha_y) for j, z in enumerate(self.alpha_z)}
-        return np.array([cells[index[(p.alpha_y, p.alpha_z)]] for p in self.points])
 
     def coverage(self, method: str | None = "auto") -> float:
         """The covered fraction of the solid angle the grid spans, by ``method`` (``auto``, one of the methods

@@ -12,8 +12,9 @@ from scipy.spatial.transform import Rotation
 from twin.bench.hall_model import HallModel
 from twin.core.errors import ConfigError
 from twin.core.parallel import map_ordered
-from twin.core.rotations import angle_between, frames_with_x
-from twin.field.targets import ALPHA_RANGES, PoseTarget, distance_for_field, distance_limits
+from twin.core.rotations import frames_with_x
+from twin.design.base import FieldMatch
+from twin.field.targets import ALPHA_RANGES, PoseTarget, distance_for_field, distance_limits, solid_angles
 from twin.kinematics.pose_ik import PoseIK
 from twin.model.twin import Twin
 
@@ -78,7 +79,10 @@ def check_grid_size(n: int, what: str = "grid") -> None:
 
 
 @dataclass
-class ScanPoint:
+class ScanPoint(FieldMatch):
+    """One target of a scan, visited in ``order``: reachable or why not, its joints, the designed and achieved
+    fields (sensor frame, T); ``angle_error_rad`` and ``amplitude_error_T`` as any ``FieldMatch``."""
+
     order: int
     alpha_y: float
     alpha_z: float
@@ -92,29 +96,41 @@ class ScanPoint:
     contacts: tuple = ()  # twin.model.collision.Contact of the first colliding solution
 
     @property
-    def angle_error_rad(self) -> float:
-        return float(angle_between(self.B_achieved, self.B_design)) if self.reachable else math.nan
+    def B_target(self) -> np.ndarray:  # FieldMatch's name for the field aimed at
+        return self.B_design
 
     @property
-    def amplitude_error_T(self) -> float:
-        return float(abs(np.linalg.norm(self.B_achieved) - np.linalg.norm(self.B_design))) if self.reachable else math.nan
+    def ok(self) -> bool:
+        return self.reachable
 
 
 @dataclass
-class ScanResult:
-    """The octant scan of the seed paper's Fig. 2B.
+class DirectionGrid:
+    """A grid of field directions, ``alpha_y`` x ``alpha_z`` (ndarray each, rad: the seed paper's angles,
+    ``twin.field.targets``), and its ``points`` (each with its ``alpha_y`` and ``alpha_z``) in the order visited:
+    what a scan and a design grid share."""
+
+    alpha_y: np.ndarray
+    alpha_z: np.ndarray
+
+    def solid_angles(self) -> np.ndarray:
+        """The solid angle (sr) each point stands for, in the order of ``points`` (docs/field.md section 9)."""
+        cells = solid_angles(self.alpha_y, self.alpha_z)
+        index = {(float(y), float(z)): (i, j) for i, y in enumerate(self.alpha_y) for j, z in enumerate(self.alpha_z)}
+        return np.array([cells[index[(p.alpha_y, p.alpha_z)]] for p in self.points])
+
+
+@dataclass
+class ScanResult(DirectionGrid):
+    """The octant scan of the seed paper's Fig. 2B (a ``DirectionGrid``).
 
     Attributes
     ----------
-    alpha_y, alpha_z : ndarray
-        The grid's angles (rad).
     points : list of ScanPoint
         One per target, in the order visited: reachable or why not, joints, designed and achieved fields.
     perturbed : bool
         Whether an ``ErrorModel`` was applied.
     """
-    alpha_y: np.ndarray
-    alpha_z: np.ndarray
     points: list[ScanPoint] = field(default_factory=list)
     perturbed: bool = False
 
