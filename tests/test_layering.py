@@ -221,3 +221,14 @@ def test_workflows_and_the_instrument_stay_below_the_commands(graph):
     wrong = [f"{a} imports {b}" for a, deps in graph.items() for b in deps
              if a.startswith(("magtwin.workflows", "magtwin.instrument")) and b.startswith(("magtwin.jobs", "magtwin.cli"))]
     assert not wrong, "\n".join(sorted(wrong))
+
+
+def test_no_private_name_is_imported_from_another_module():
+    """A name two modules share is public in the one that defines it (``from pkg.mod import _name`` nowhere)."""
+    found = []
+    for name, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] in LAYERS:
+                found += [f"{name} imports {node.module}.{a.name}" for a in node.names
+                          if a.name.startswith("_") and not a.name.startswith("__")]
+    assert not found, "\n".join(found)

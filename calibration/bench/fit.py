@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calibration.bench.sensor_fit import _implausible, validate_data
+from calibration.bench.sensor_fit import implausible_warnings, validate_data
 from calibration.errors import DataError
 from twin.bench.hall_model import HallModel
 from twin.bench.ned2 import (
@@ -609,7 +609,7 @@ def _warnings(x: dict, names: list[str], corr: np.ndarray, cond: float) -> list[
             if abs(corr[i, j]) > CORRELATION_WARNING:
                 out.append(correlation_advice(names[i], names[j], corr[i, j]))
     sensor = np.array([x[n] for n in SENSOR_MODEL])
-    out += _implausible(sensor)
+    out += implausible_warnings(sensor)
     tilt = math.degrees(np.linalg.norm([x[f"moment_tilt_{a}_rad"] for a in "xyz"]))
     if tilt > 10:
         out.append(f"the fitted moment is {tilt:.1f} deg off the magnet's axis: more than a sintered magnet's "

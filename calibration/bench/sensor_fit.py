@@ -181,7 +181,7 @@ def _calibration(fit, x, idx, scales, with_gain: bool, before: float, n: int) ->
                 warnings.append(f"{free_names[i]} and {free_names[j]} are {corr[i, j]:+.3f} correlated on these "
                                 f"poses: the fit fixes their combination; poses that move them differently (magtwin "
                                 f"calibrate plan) separate them, more readings of the same poses do not")
-    warnings += _implausible(x)
+    warnings += implausible_warnings(x)
     values = {n_: float(x[i]) for i, n_ in enumerate(names)}
     sigmas = {n_: 0.0 for n_ in names}
     sigmas.update({free_names[k]: float(sig[k]) for k in range(len(idx))})
@@ -255,7 +255,7 @@ def predicted_sigmas(twin, Q, hall: HallModel = HallModel()) -> dict[str, float]
     return {n: float(np.sqrt(max(cov[i, i], 0))) for i, n in enumerate(NAMES)}
 
 
-def _implausible(x) -> list[str]:
+def implausible_warnings(x) -> list[str]:
     """Warnings for fitted values a real bench does not have (the fit may still have converged)."""
     out = []
     rotation_deg = float(np.degrees(np.linalg.norm(x[3:6])))

@@ -17,7 +17,7 @@ from calibration.nv.axis import fit_nv_axis, read_nv_points
 from calibration.nv.odmr import fit_resonances, is_spectrum_csv, read_spectrum
 from calibration.nv.spin import field_magnitude, polar_angle, simulate_spectrum, transition_frequencies
 from magtwin.jobs import JobResult
-from magtwin.jobs.twin import _grid, _twin
+from magtwin.jobs.twin import angle_grids
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, check_replaceable, write_csv, write_json
 from twin.core.progress import Progress, working
@@ -199,9 +199,9 @@ def budget(setup, *, field_T=5e-3, step_deg=10.0, runs=30, seed=0, hall_samples=
         raise ConfigError(f"--hall-samples must be between 1 and 1000, got {hall_samples}")
     if not (math.isfinite(field_T) and 0.1e-3 <= field_T <= 100e-3):
         raise ConfigError(f"--field-mT must be between 0.1 and 100 mT, got {field_T * 1e3:g}")
-    ay, az = _grid((0.0, 90.0), (0.0, 90.0), step_deg)
+    ay, az = angle_grids((0.0, 90.0), (0.0, 90.0), step_deg)
     folder = OutputFolder(out, "budget") if out else None
-    twin = _twin(setup)
+    twin = Twin(setup)
     try:
         poses = ScanPoses.octant(twin, field_T, ay, az, hall_samples)
         tick = _progress("budget: sources", progress)

@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from magtwin.jobs import JobResult
-from magtwin.jobs.twin import _grid, sphere_ranges
+from magtwin.jobs.twin import angle_grids, sphere_ranges
 from twin.bench.config import tool_toml
 from twin.bench.setup import BasePose
 from twin.bench.setup_file import setup_file_text
@@ -41,7 +41,7 @@ def _grids(sphere: str, step_deg: float):
     """(screen grid, final grid) as (alpha_y, alpha_z) tuples in rad."""
     out = []
     for step in (screen_step_deg(step_deg), step_deg):
-        ay, az = _grid(*sphere_ranges(sphere, step), step)
+        ay, az = angle_grids(*sphere_ranges(sphere, step), step)
         out.append((tuple(float(a) for a in ay), tuple(float(a) for a in az)))
     return out[0], out[1]
 

@@ -42,10 +42,6 @@ def _rounded(x, digits=6):
     return np.round(np.asarray(x, float), digits).tolist()
 
 
-def _twin(setup):
-    return Twin(setup)
-
-
 def _field_engine(twin) -> dict:
     """Which field engine the twin uses: the native MuJoCo plugin (built now if it can be) or Python."""
     library = plugin_library()
@@ -109,7 +105,7 @@ def _bar(stage: str, total: int, shown: bool):
 
 def info(setup) -> JobResult:
     """Joints and ranges, the tool (mass, moment, shape), the sensor pose, the margin."""
-    twin = _twin(setup)
+    twin = Twin(setup)
     tool = twin.setup.tool
     m = tool.magnet
     summary = {
@@ -147,7 +143,7 @@ def info(setup) -> JobResult:
 
 def field(setup, q_rad, model: str = "exact") -> JobResult:
     """B at the sensor for one joint configuration (rad)."""
-    twin = _twin(setup)
+    twin = Twin(setup)
     s = twin.state(twin.validate_joints(q_rad), model=model)
     # with a calibration, B_sensor is the reading its Hall chip gives (gains and offset); B_field the field itself
     summary = {"joints_deg": _rounded(np.degrees(s.q), 4), "B_sensor_mT": _rounded(twin.hall_reading(s.B_sensor) * 1e3),
@@ -167,7 +163,7 @@ def ik(setup, targets) -> JobResult:
     list of branches {q_rad, free, reason} (reason: joint_limits, self_collision or scene_collision; null when
     free)."""
     centres, axes = read_magnet_targets(targets)
-    rows = PoseIK(_twin(setup)).branches(centres, axes)
+    rows = PoseIK(Twin(setup)).branches(centres, axes)
     summary = [[{"q_rad": _rounded(b.q, 12), "free": b.free, "reason": b.reason} for b in row] for row in rows]
     n, free = sum(len(r) for r in rows), sum(b.free for r in rows for b in r)
     reachable = sum(any(b.free for b in r) for r in rows)
@@ -175,7 +171,8 @@ def ik(setup, targets) -> JobResult:
                               f"branch")
 
 
-def _grid(ay_deg, az_deg, step_deg):
+def angle_grids(ay_deg, az_deg, step_deg):
+    """The alpha_y and alpha_z grids (rad) of a command's ranges (deg) at ``step_deg``, checked for size."""
     if not (math.isfinite(step_deg) and step_deg >= 0.1):
         raise ConfigError(f"--step-deg must be at least 0.1 deg, got {step_deg:g}")
     ay, az = grid(*ay_deg, step_deg, "alpha_y"), grid(*az_deg, step_deg, "alpha_z")
@@ -189,9 +186,9 @@ def scan(setup, *, field_T=None, distance_m=None, alpha_y_deg=(0.0, 90.0), alpha
     a bar on stderr)."""
     from twin.studies.figures import scan_figure
 
-    ay, az = _grid(alpha_y_deg, alpha_z_deg, step_deg)
+    ay, az = angle_grids(alpha_y_deg, alpha_z_deg, step_deg)
     folder = OutputFolder(out, "scan") if out else None
-    twin = _twin(setup)
+    twin = Twin(setup)
     with _bar("scan: targets", len(ay) * len(az), progress) as bar:
         result = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az,
                           errors=ErrorModel(seed=seed) if perturb else None, workers=workers, progress=bar)
@@ -223,7 +220,7 @@ def ramp(setup, *, alpha_y_deg=0.0, alpha_z_deg=0.0, b_min_T=0.0, b_max_T=10e-3,
     ay = grid(alpha_y_deg, alpha_y_deg, 1, "alpha_y")[0]
     az = grid(alpha_z_deg, alpha_z_deg, 1, "alpha_z")[0]
     folder = OutputFolder(out, "ramp") if out else None
-    twin = _twin(setup)
+    twin = Twin(setup)
     floor_T, ceiling_T = distance_limits(twin.setup.tool).field_range_T(twin.field)
     if b_max_T > ceiling_T:
         raise ConfigError(f"--b-max-mT {b_max_T * 1e3:g} is more than the magnet makes with its face clear of the "
@@ -259,7 +256,7 @@ def workspace(setup, *, field_T=None, distance_m=None, voxel_m=0.05, samples=100
         if not lo <= value <= hi:
             raise ConfigError(f"{name} must be between {lo * scale:g} and {hi * scale:g}, got {value * scale:g}")
     folder = OutputFolder(out, "workspace") if out else None
-    twin = _twin(setup)
+    twin = Twin(setup)
     with working("workspace: sampling"):
         summary, volume, dex = workspace_summary(twin, field_T=field_T, distance_m=distance_m, voxel_m=voxel_m,
                                                  n_samples=samples, slice_z_m=slice_z_m, spacing_m=spacing_m,
@@ -291,9 +288,9 @@ def collisions(setup, *, field_T=None, distance_m=None, sphere="octant", alpha_y
     """The collision map of the axis-aligned poses (the seed paper's Fig. 3A)."""
     from twin.studies.figures import collision_figure
 
-    ay, az = _grid(*sphere_ranges(sphere, step_deg, alpha_y_deg, alpha_z_deg), step_deg)
+    ay, az = angle_grids(*sphere_ranges(sphere, step_deg, alpha_y_deg, alpha_z_deg), step_deg)
     folder = OutputFolder(out, "collisions") if out else None
-    twin = _twin(setup)
+    twin = Twin(setup)
     with _bar("collisions: targets", len(ay) * len(az), True) as bar:
         result = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az, workers=workers,
                           progress=bar)
@@ -322,12 +319,12 @@ def plan(setup, *, out, targets="octant", field_T=None, distance_m=None, step_de
     check_replaceable(out, is_plan_file, "plan file")
     if targets in SPHERES:
         pairs = None
-        ay, az = _grid(*sphere_ranges(targets, step_deg), step_deg)
+        ay, az = angle_grids(*sphere_ranges(targets, step_deg), step_deg)
     else:
         from twin.bench.targets_file import read_angle_targets
 
         pairs = read_angle_targets(targets)
-    twin = _twin(setup)
+    twin = Twin(setup)
     if pairs is None:
         scan_ = run_scan(twin, field_T=field_T, distance_m=distance_m, alpha_y=ay, alpha_z=az)
     else:  # each listed target as a 1 x 1 grid, in file order
@@ -367,9 +364,9 @@ def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0
 
     if method not in METHODS:
         raise ConfigError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
-    ay, az = _grid(*sphere_ranges(sphere, step_deg), step_deg)
+    ay, az = angle_grids(*sphere_ranges(sphere, step_deg), step_deg)
     folder = OutputFolder(out, "design") if out else None
-    twin = _twin(setup)
+    twin = Twin(setup)
     designer = FieldDesigner(twin)
     designer.validate_target(np.array([field_T, 0, 0]))  # refuse an unmakeable |B| before the grid
     methods = ("axis",) if method in ("auto", "axis") else ("axis", method)

@@ -11,7 +11,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, StrictInt, ValidationError
 
-from twin.bench.magnet import GRADES_T, HolderSpec, MagnetSpec, ToolSpec
+from twin.bench.magnet import GRADES_T, HolderSpec, HoleKind, Magnetisation, MagnetSpec, Polarity, ToolSpec
 from twin.bench.shapes import shape_of
 from twin.bench.shapes.base import SIZE_KEYS
 from twin.core.assets import asset
@@ -23,27 +23,35 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=False)
 
 
+_MAGNET, _HOLDER = MagnetSpec(), HolderSpec()  # the file's defaults are the specs' own, in mm
+
+
 class MagnetFile(_Strict):
-    shape: str = "cylinder"  # a name of twin.bench.shapes.SHAPES
+    """``[magnet]``: the fields of ``MagnetSpec`` in mm, with its defaults; ``grade`` or ``polarization_T``; the
+    stack's ``count`` and ``polarity`` (of ``ToolSpec``). The sizes a shape takes are its ``file_keys``."""
+
+    shape: str = _MAGNET.shape  # a name of twin.bench.shapes.SHAPES
     size_mm: list[float] | None = None  # cuboid: edges along tool x, y, z
-    magnetisation: Literal["axial", "diametric"] = "axial"
-    magnetisation_axis: Literal["y", "z"] = "y"
-    diameter_mm: float = 30.0
-    length_mm: float = 30.0
-    grade: str | None = "N52"
+    magnetisation: Magnetisation = _MAGNET.magnetisation
+    magnetisation_axis: Literal["y", "z"] = _MAGNET.magnetisation_axis
+    diameter_mm: float = _MAGNET.diameter_m * 1e3
+    length_mm: float = _MAGNET.length_m * 1e3
+    grade: str | None = _MAGNET.grade
     polarization_T: float | None = None
-    hole: Literal["none", "radial", "axial"] = "radial"
-    hole_diameter_mm: float = 4.5
-    count: StrictInt = 1  # a boolean is no count
-    polarity: Literal["toward", "away"] = "toward"
+    hole: HoleKind = _MAGNET.hole
+    hole_diameter_mm: float = _MAGNET.hole_diameter_m * 1e3
+    count: StrictInt = ToolSpec.count  # a boolean is no count
+    polarity: Polarity = ToolSpec.polarity
 
 
 class HolderFile(_Strict):
-    flange_diameter_mm: float = 40.0
-    flange_thickness_mm: float = 5.0
-    shaft_diameter_mm: float = 12.0
-    shaft_length_mm: float = 40.0
-    density_kg_m3: float = 1240.0
+    """``[holder]``: the fields of ``HolderSpec`` in mm, with its defaults."""
+
+    flange_diameter_mm: float = _HOLDER.flange_diameter_m * 1e3
+    flange_thickness_mm: float = _HOLDER.flange_thickness_m * 1e3
+    shaft_diameter_mm: float = _HOLDER.shaft_diameter_m * 1e3
+    shaft_length_mm: float = _HOLDER.shaft_length_m * 1e3
+    density_kg_m3: float = _HOLDER.density_kg_m3
 
 
 class ToolFile(_Strict):

@@ -24,10 +24,10 @@ from twin.model.scenes import (
     GENERATED_MARK,
     SceneError,
     SceneSpec,
-    _inside_hull,
-    _usable_parts,
     cached_decomposition,
+    inside_hull,
     load_mesh,
+    usable_parts,
     write_scene,
 )
 
@@ -101,7 +101,7 @@ def build_part(part: Part, coacd_params: dict) -> PartGeometry:
     local = part_surface_local(part)
     hulls, hit = cached_decomposition(part.file, [_part_scale(part)], np.asarray(local.vertices),
                                       np.asarray(local.faces), coacd_params)
-    hulls, dropped = _usable_parts(hulls)
+    hulls, dropped = usable_parts(hulls)
     notes = _notes(part, local) + ((f"{dropped} flat parts of the decomposition left out",) if dropped else ())
     if not hulls:
         raise SceneError(f"part {part.name} ({part.file.name}) decomposes into no solid part (a flat or open "
@@ -137,7 +137,7 @@ def scene_spec(scene: SceneFile, parts: list[PartGeometry]) -> SceneSpec:
     """The MJCF content of a built scene: one component per part (its convex parts), keep-outs as boxes."""
     sample = np.asarray(scene.sample_mm) * 1e-3
     for p in parts:
-        inside = [k for k, h in enumerate(p.hulls) if _inside_hull(h, sample)]
+        inside = [k for k, h in enumerate(p.hulls) if inside_hull(h, sample)]
         if inside:
             raise SceneError(f"the sample point {list(scene.sample_mm)} mm is inside part {p.part.name}: give "
                              f"[sample] position_mm where the sensor really is")

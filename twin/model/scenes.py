@@ -230,12 +230,12 @@ def import_scene(mesh_path: Path | str, name: str, units: str, pose_xyz_rpy, sam
     if sample[2] <= 0:
         raise SceneError(f"the sample point must be above the table (z > 0), got z = {sample[2] * 1e3:.1f} mm")
     parts, hit = _parts(mesh_path, vertices, np.asarray(mesh.faces), units, pose, coacd_params)
-    parts, dropped = _usable_parts(parts)
+    parts, dropped = usable_parts(parts)
     if dropped:
         notes.append(f"{dropped} degenerate (flat) parts of the decomposition were left out")
     if not parts:
         raise SceneError(f"{mesh_path.name} decomposes into no solid part (is it a flat or open surface?)")
-    inside = [k for k, p in enumerate(parts) if _inside_hull(p, sample)]
+    inside = [k for k, p in enumerate(parts) if inside_hull(p, sample)]
     if inside:
         raise SceneError(f"the sample point is inside the imported setup (part {inside[0]}): give --sample where "
                          f"the sensor really is, in the same units and frame as the mesh")
@@ -287,14 +287,14 @@ def cached_decomposition(mesh_path: Path, key_extra: list, vertices, faces, coac
     return parts, False
 
 
-def _usable_parts(parts) -> tuple[list[np.ndarray], int]:
+def usable_parts(parts) -> tuple[list[np.ndarray], int]:
     """Parts that are solids (at least 4 vertices not in one plane); MuJoCo cannot build a hull of the others."""
     keep = [p for p in parts if len(p) >= 4 and np.all(np.isfinite(p))
             and np.linalg.matrix_rank(p - p.mean(0), tol=1e-7) == 3]
     return keep, len(parts) - len(keep)
 
 
-def _inside_hull(vertices: np.ndarray, point: np.ndarray, depth: float = 1e-3) -> bool:
+def inside_hull(vertices: np.ndarray, point: np.ndarray, depth: float = 1e-3) -> bool:
     from scipy.spatial import ConvexHull
 
     eq = ConvexHull(vertices).equations
