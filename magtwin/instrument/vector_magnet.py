@@ -44,9 +44,7 @@ from twin.bench.setup import Setup
 from twin.core.assets import magtwin_home
 from twin.core.errors import ConfigError, MagtwinError
 from twin.design import FieldDesigner
-from twin.design.auto import first_within
-from twin.design.base import FieldMatch, choose
-from twin.design.methods import ORDER
+from twin.design.base import FieldMatch
 from twin.field.targets import direction
 from twin.model.twin import Twin
 from twin.planning.plans import setup_fingerprint
@@ -380,19 +378,8 @@ class VectorMagnet:
         the correcting command): the design's own choice (clearance and joint travel) from the first method that
         has such poses, or with ``prefer="travel"`` the nearest of any method's; failing that, the first
         method's choice."""
-        methods = ORDER if self.method == "auto" else (self.method,)
         room = self.setup.margin_m + SAG_ROOM_M  # clearance_m is the distance to the nearest obstacle
-        known: dict = {}
-        travel = self.prefer == "travel"
-        roomy = first_within(self.designer, B_sensor, methods, accept=lambda d: d.clearance_m >= room, pool=travel,
-                             known=known)
-        if roomy.designs and travel:  # following a moving target: small, fast moves
-            return min(roomy.designs, key=lambda d: float(np.max(np.abs(d.q - self._q))))
-        if roomy.designs:
-            return choose(roomy, self._q)
-        if travel:
-            return choose(roomy, self._q)  # refused rather than set at the margin
-        return choose(first_within(self.designer, B_sensor, methods, known=known), self._q)
+        return self.designer.design(self.method, B_sensor, self._q, min_clearance_m=room, prefer=self.prefer)
 
     def _go(self, design, B_sensor, frame, refine: bool = False) -> FieldResult:
         t0 = time.perf_counter()

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 
 from twin.core.errors import ConfigError
-from twin.design.auto import AutoMethod
+from twin.design.auto import AutoMethod, first_within
 from twin.design.axis import AxisMethod
 from twin.design.base import Candidates, Design, choose
 from twin.design.field_ik import FieldIKMethod
-from twin.design.methods import METHODS
+from twin.design.methods import AUTO, METHODS, ORDER
 from twin.design.replace import ReplaceMethod
 from twin.field.targets import distance_limits, pose_for_field
 from twin.kinematics.pose_ik import PoseIK
@@ -132,8 +132,26 @@ class FieldDesigner:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
         return self.methods[method].candidates(self.validate_target(B_sensor_T))
 
-    def design(self, method: str, B_sensor_T, q_prev=None) -> Design:
-        return choose(self.candidates(method, B_sensor_T), q_prev)
+    def design(self, method: str, B_sensor_T, q_prev=None, *, min_clearance_m: float | None = None,
+               prefer: str = "clearance") -> Design:
+        """The design of ``method`` for ``B_sensor_T`` (sensor frame, T): its own choice (clearance, then joint
+        travel from ``q_prev``). With ``min_clearance_m``, a design with at least that clearance from the first
+        method (of auto's, for ``auto``) that has one, else the first method's choice; with ``prefer="travel"``
+        the nearest to ``q_prev`` of every method's roomy designs, and none (a refusal) rather than one without
+        the room."""
+        if min_clearance_m is None and prefer == "clearance":
+            return choose(self.candidates(method, B_sensor_T), q_prev)
+        if method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        methods = ORDER if method == AUTO else (method,)
+        room, travel, known = min_clearance_m or 0.0, prefer == "travel", {}
+        roomy = first_within(self, B_sensor_T, methods, accept=lambda d: d.clearance_m >= room, pool=travel,
+                             known=known)
+        if roomy.designs and travel:  # following a moving target: small, fast moves
+            return min(roomy.designs, key=lambda d: float(np.max(np.abs(d.q - q_prev))))
+        if roomy.designs or travel:
+            return choose(roomy, q_prev)
+        return choose(first_within(self, B_sensor_T, methods, known=known), q_prev)
 
     def axis(self, B_sensor_T, q_prev=None) -> Design:
         return self.design("axis", B_sensor_T, q_prev)
