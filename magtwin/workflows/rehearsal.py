@@ -241,14 +241,14 @@ def _stages(exp, tmp: Path, recorder_target, progress: bool) -> Rehearsal:
     from twin.studies.figures import rehearsal_figures
 
     t0 = time.perf_counter()
-    bench = Bench(exp, tmp, recorder_target, progress)
+    lab = RehearsalLab(exp, tmp, recorder_target, progress)
     try:
-        cal = calibration_stage(bench)
-        octant = octant_stage(bench, cal.calibrated)
-        nv = nv_stage(bench, cal.calibrated, octant)
-        final = final_stage(bench, cal.calibrated, nv)
+        cal = calibration_stage(lab)
+        octant = octant_stage(lab, cal.calibrated)
+        nv = nv_stage(lab, cal.calibrated, octant)
+        final = final_stage(lab, cal.calibrated, nv)
     finally:
-        bench.close()
+        lab.close()
     result = Rehearsal(exp, cal, octant, nv, final, time.perf_counter() - t0, tmp)
     result.figures = [f.name for f in rehearsal_figures(result.summary(), tmp)] + ["design.png"]
     write_json(tmp / "summary.json", result.summary())
@@ -259,9 +259,9 @@ def _stages(exp, tmp: Path, recorder_target, progress: bool) -> Rehearsal:
 DRIFT_PERIOD_S = 1200.0  # the budget's temperature drift is over a scan of about 20 min (docs/budget.md 2.6)
 
 
-class Bench:
-    """The simulated bench of one rehearsal: the nominal twin, the truth, the robot and Hall sensor, the
-    recorder, and the folder the stages write into. The truth is a real bench (every documented error source
+class RehearsalLab:
+    """The lab of one rehearsal, its simulated bench and what watches it: the nominal twin, the truth, the robot
+    and Hall sensor, the recorder, and the folder the stages write into. The truth is a real bench (every documented error source
     drawn from the seed: ``BenchDraw``) or the ideal one (an exact arm and magnet with the experiment's sensor
     errors), as the experiment's ``[bench] kind`` says."""
 
@@ -369,39 +369,39 @@ def bench_setup(nominal, exp):
     return replace(nominal.setup, sensor=sensor, tool=replace(tool, magnet=magnet))
 
 
-def calibration_stage(bench: Bench) -> CalibrationStage:
-    p = bench.stage("1/4 calibration run")
-    plan = plan_sequence(bench.nominal, bench.calibration_design.stops)
+def calibration_stage(lab: RehearsalLab) -> CalibrationStage:
+    p = lab.stage("1/4 calibration run")
+    plan = plan_sequence(lab.nominal, lab.calibration_design.stops)
     # the uncalibrated twin is expected to be off: a generous field tolerance for this run only
-    result, recs = bench.run(plan, "calibration", bench.nominal, field_mT=20.0)
+    result, recs = lab.run(plan, "calibration", lab.nominal, field_mT=20.0)
     Q = np.array([r["q_meas"] for r in recs])
     B = np.array([r["B_meas_mT"] for r in recs]) * 1e-3
-    cal = fit_bench(bench.nominal, Q, B, noise=bench.fit_noise)
-    path = write_calibration(bench.out / "cal.toml", bench.nominal, cal, source="run_calibration/run.jsonl")
-    calibrated = Twin(apply_calibration(bench.nominal.setup, load_calibration(path)))
-    truth = bench.truth_summary()
+    cal = fit_bench(lab.nominal, Q, B, noise=lab.fit_noise)
+    path = write_calibration(lab.out / "cal.toml", lab.nominal, cal, source="run_calibration/run.jsonl")
+    calibrated = Twin(apply_calibration(lab.nominal.setup, load_calibration(path)))
+    truth = lab.truth_summary()
     p.done(f"{len(cal.identified)} parameters fitted; alpha_y offset {np.degrees(cal.values['rot_y_rad']):.2f} deg "
            f"(true {truth['sensor_rotation_deg'][1]:.2f})")
     return CalibrationStage(len(Q), result.stopped, cal, truth, calibrated)
 
 
-def octant_stage(bench: Bench, calibrated) -> OctantStage:
+def octant_stage(lab: RehearsalLab, calibrated) -> OctantStage:
     from twin.studies.figures import design_figure
 
-    t = bench.exp.targets
+    t = lab.exp.targets
     ay, az = grid(0, 90, t.step_deg, "alpha_y"), grid(0, 90, t.step_deg, "alpha_z")
-    p = bench.stage("2/4 octant design", len(ay) * len(az))
-    bench.designer = FieldDesigner(calibrated)
-    design = run_design(calibrated, t.field_mT * 1e-3, ay, az, methods=QUICK_ORDER, designer=bench.designer,
+    p = lab.stage("2/4 octant design", len(ay) * len(az))
+    lab.designer = FieldDesigner(calibrated)
+    design = run_design(calibrated, t.field_mT * 1e-3, ay, az, methods=QUICK_ORDER, designer=lab.designer,
                         progress=p)
-    design_figure(design, bench.out / "design.png", title=f"{bench.exp.experiment.scene} at {t.field_mT:g} mT")
-    bench.recorder.log_image("design", bench.out / "design.png")
+    design_figure(design, lab.out / "design.png", title=f"{lab.exp.experiment.scene} at {t.field_mT:g} mT")
+    lab.recorder.log_image("design", lab.out / "design.png")
     p.done()
-    p = bench.stage("2/4 octant run")
-    result, recs = bench.run(plan_sequence(calibrated, design.stops()), "scan", calibrated)
+    p = lab.stage("2/4 octant run")
+    result, recs = lab.run(plan_sequence(calibrated, design.stops()), "scan", calibrated)
     ang = [float(np.degrees(angle_between(r["B_meas_mT"], r["target"]["B_target_mT"]))) for r in recs]
     S = [similarity(np.array(r["B_meas_mT"]) * 1e-3, np.array(r["target"]["B_target_mT"]) * 1e-3) for r in recs]
-    expected = expected_accuracy(bench, design)
+    expected = expected_accuracy(lab, design)
     p.done(f"{len(recs)} poses, mean angular error {np.mean(ang) if ang else float('nan'):.2f} deg (the error budget "
            f"expects {expected['this_bench']['mean_deg'] if expected else float('nan'):.2f})")
     return OctantStage(design, len(recs), result.stopped, ang, S, expected, t.step_deg)
@@ -410,49 +410,49 @@ def octant_stage(bench: Bench, calibrated) -> OctantStage:
 EXPECTED_RUNS = 20  # simulated benches behind the expected accuracy
 
 
-def expected_accuracy(bench: Bench, design) -> dict:
+def expected_accuracy(lab: RehearsalLab, design) -> dict:
     """The error budget's prediction after the twin's whole-bench calibration for the octant's own poses: with
     this simulated bench's error sources (what the measured mean should match) and with every documented source
     of a real bench (docs/budget.md), both with the experiment's Hall averaging."""
     Q = np.array([s.q for s in design.stops() if s.q is not None])
     if len(Q) == 0:
         return {}
-    poses = ScanPoses(Q, bench.nominal.states(Q).B_sensor, None, bench.calibration_q,
-                      bench.calibration_design.identified)
-    n = bench.exp.noise
-    if bench.values is not None:
-        this_bench = bench.values
+    poses = ScanPoses(Q, lab.nominal.states(Q).B_sensor, None, lab.calibration_q,
+                      lab.calibration_design.identified)
+    n = lab.exp.noise
+    if lab.values is not None:
+        this_bench = lab.values
     else:
-        b = bench.exp.bench
+        b = lab.exp.bench
         rotation = np.array(b.sensor_rotation_deg) - [0, 15.0, 0]  # the paper's 15 deg is part of every draw
         this_bench = {k: 0.0 for k in SOURCE_NAMES} | {
             "tcp_by_eye": float(np.sqrt(np.mean(np.square(b.sensor_offset_mm)))),
             "sensor_mount": float(np.sqrt(np.mean(np.square(rotation)))), "polarization": abs(b.polarization_error) * 100,
             "hall_noise": n.hall_noise_mT, "hall_lsb": n.hall_lsb_mT}
-    seed = bench.exp.experiment.seed
+    seed = lab.exp.experiment.seed
     out = {}
     for name, values in (("this_bench", this_bench), ("real_bench", check_values({}))):
-        stats = monte_carlo(bench.nominal, poses, values, EXPECTED_RUNS, seed, n.hall_samples,
+        stats = monte_carlo(lab.nominal, poses, values, EXPECTED_RUNS, seed, n.hall_samples,
                             situations=("calibrated",))["calibrated"]
         out[name] = {k: stats[k] for k in ("mean_deg", "p95_deg", "bench_mean_deg_p05", "bench_mean_deg_p95")}
     return out
 
 
-def nv_stage(bench: Bench, calibrated, octant: OctantStage) -> NVStage:
-    exp = bench.exp
-    p = bench.stage("3/4 NV trajectories")
-    axis_true = np.array(exp.nv.axis, float) if exp.nv.axis else bench.rng.normal(size=3)
+def nv_stage(lab: RehearsalLab, calibrated, octant: OctantStage) -> NVStage:
+    exp = lab.exp
+    p = lab.stage("3/4 NV trajectories")
+    axis_true = np.array(exp.nv.axis, float) if exp.nv.axis else lab.rng.normal(size=3)
     axis_true /= np.linalg.norm(axis_true)
     # the field the NV fit assumes: the calibrated twin's (the Hall chip cannot sit where the NV is)
-    nv = NVExperiment(bench.truth, bench.truth.sensor_rot.T @ axis_true, D=exp.nv.D_GHz * 1e9, Pi=exp.nv.Pi_MHz * 1e6,
-                      hall=bench.hall_model, hall_samples=exp.noise.hall_samples, seed=exp.experiment.seed,
+    nv = NVExperiment(lab.truth, lab.truth.sensor_rot.T @ axis_true, D=exp.nv.D_GHz * 1e9, Pi=exp.nv.Pi_MHz * 1e6,
+                      hall=lab.hall_model, hall_samples=exp.noise.hall_samples, seed=exp.experiment.seed,
                       known_field=lambda q: calibrated.state(q).B_sensor - calibrated.sensor_rot.T @ calibrated.field.background_T)
     runs, last_q = {}, None
     for name, step, count in (("trajectory_1", 5, 6), ("trajectory_2", 2, 13)):
-        runs[name], q = _nv_trajectory_run(bench, calibrated, nv, name, step, count)
+        runs[name], q = _nv_trajectory_run(lab, calibrated, nv, name, step, count)
         last_q = q if q is not None else last_q
     candidates = [pt.auto.q for pt in octant.design.points if pt.covered(pt.auto)]
-    start = [s.q for s in _nv_stops(bench, 5, 3) if s.q is not None]
+    start = [s.q for s in _nv_stops(lab, 5, 3) if s.q is not None]
     meas, fits = run_adaptive(nv, candidates, start) if len(start) >= 3 and candidates else ([], [])
     adaptive = NVRun(len(meas), None, fits[-1] if fits else None,
                      float(np.degrees(nv.error(fits[-1]))) if fits else None)
@@ -461,39 +461,39 @@ def nv_stage(bench: Bench, calibrated, octant: OctantStage) -> NVStage:
     return NVStage(axis_true, runs["trajectory_1"], runs["trajectory_2"], adaptive, last_q, nv)
 
 
-def _nv_stops(bench: Bench, step: float, count: int):
+def _nv_stops(lab: RehearsalLab, step: float, count: int):
     stops, q = [], None
     for k in range(count):
-        d = bench.designer.auto(5e-3 * direction(np.radians(20), np.radians(20 + step * k)), q)
+        d = lab.designer.auto(5e-3 * direction(np.radians(20), np.radians(20 + step * k)), q)
         if d.ok:
             q = d.q
         stops.append(Stop(f"nv ay=20 az={20 + step * k:g}", d.q if d.ok else None, None, d.B_target, d.reason))
     return stops
 
 
-def _nv_trajectory_run(bench: Bench, calibrated, nv, name: str, step: float, count: int):
-    result, recs = bench.run(plan_sequence(calibrated, _nv_stops(bench, step, count)), f"nv_{name}", calibrated)
+def _nv_trajectory_run(lab: RehearsalLab, calibrated, nv, name: str, step: float, count: int):
+    result, recs = lab.run(plan_sequence(calibrated, _nv_stops(lab, step, count)), f"nv_{name}", calibrated)
     meas = [nv.measure(true_joints(r), r["q_meas"]) for r in recs]
     fit = nv.fit(meas) if len(meas) >= 3 else None
     run = NVRun(len(meas), result.stopped, fit, float(np.degrees(nv.error(fit))) if fit is not None else None)
     return run, (np.array(recs[-1]["q_meas"]) if recs else None)
 
 
-def final_stage(bench: Bench, calibrated, nv: NVStage) -> FinalStage:
+def final_stage(lab: RehearsalLab, calibrated, nv: NVStage) -> FinalStage:
     """The field along the fitted NV axis (either sign: it is not observable), then the NV's closed-loop
     finish: probing fields around it, the axis refitted from the NV's own lines, the field set again."""
-    p = bench.stage("4/4 final pose")
-    fit, magnitude = nv.adaptive.fit, bench.exp.targets.final_field_mT * 1e-3
+    p = lab.stage("4/4 final pose")
+    fit, magnitude = nv.adaptive.fit, lab.exp.targets.final_field_mT * 1e-3
     final, last = FinalStage(False), {}
     if fit is not None:
         for sign in (1, -1):
-            d = bench.designer.auto(sign * magnitude * fit.axis, nv.last_q)
+            d = lab.designer.auto(sign * magnitude * fit.axis, nv.last_q)
             if d.within_tolerance:
                 break
         if d.ok:
-            last["rec"], last["stopped"] = _set_final(bench, calibrated, d.B_target, nv.last_q, "final", d.method)
+            last["rec"], last["stopped"] = _set_final(lab, calibrated, d.B_target, nv.last_q, "final", d.method)
         if last.get("rec"):
-            final = _final_result(bench, last["rec"], nv.true_axis_world, d.method, last["stopped"])
+            final = _final_result(lab, last["rec"], nv.true_axis_world, d.method, last["stopped"])
             background = calibrated.sensor_rot.T @ calibrated.field.background_T
             exp = nv.experiment
 
@@ -501,20 +501,20 @@ def final_stage(bench: Bench, calibrated, nv: NVStage) -> FinalStage:
 
             def apply(B):  # probes near the final pose, so that the twin's error there is common to all of them
                 name = f"nv_finish_{len(last.setdefault('finish', [])) + 1}"
-                rec, stopped = _set_final(bench, calibrated, B, q_final, name, near=True)
+                rec, stopped = _set_final(lab, calibrated, B, q_final, name, near=True)
                 last["finish"].append(rec)
                 if rec is None:
                     raise RuntimeError(f"the NV finish could not set {np.round(B * 1e3, 3).tolist()} mT: {stopped}")
                 last["rec"], last["stopped"] = rec, stopped
                 believed = calibrated.state(rec["q_meas"]).B_sensor - background
-                return believed, exp.lines(bench.truth.state(true_joints(rec)).B_sensor)
+                return believed, exp.lines(lab.truth.state(true_joints(rec)).B_sensor)
 
             open_loop = {"angle_to_nv_axis_deg": final.angle_to_nv_axis_deg,
                          "magnitude_error_mT": final.magnitude_error_mT}
             try:
                 done = nv_finish(apply, np.sign(d.B_target @ fit.axis) * fit.axis, magnitude, D=exp.D, Pi=exp.Pi,
                                  gamma=exp.gamma)
-                final = _final_result(bench, last["rec"], nv.true_axis_world, d.method, last["stopped"])
+                final = _final_result(lab, last["rec"], nv.true_axis_world, d.method, last["stopped"])
                 final.finish = {"moves": len(last["finish"]), "scale": done.scale,
                                 "sigma_deg": float(np.degrees(done.sigma_rad)),
                                 "estimated_angle_before_deg": float(np.degrees(done.angle_before_rad)),
@@ -535,28 +535,28 @@ def _move_scatter_mT(twin, rec) -> float:
     return float(move_scatter(twin, np.array(rec["q_meas"]), JOINT_REPEATABILITY_RAD)[1] * 1e3)
 
 
-def _set_final(bench: Bench, calibrated, B_target, q_from, name: str, method: str | None = None,
+def _set_final(lab: RehearsalLab, calibrated, B_target, q_from, name: str, method: str | None = None,
                near: bool = False):
     """Design, plan and run one field for the final stage: (its waypoint record or None, why it stopped).
     ``near``: the pose polished from ``q_from`` by the field task (the same branch, a small move), falling back
     to the design's own choice when that polish does not converge free."""
     B_target = np.asarray(B_target, float)
-    q = bench.designer.polisher.polish(q_from, calibrated.sensor_rot @ B_target) if near else None
-    if q is None or not bench.designer.checker.is_free(q):
-        d = bench.designer.auto(B_target, q_from)
+    q = lab.designer.polisher.polish(q_from, calibrated.sensor_rot @ B_target) if near else None
+    if q is None or not lab.designer.checker.is_free(q):
+        d = lab.designer.auto(B_target, q_from)
         if not d.within_tolerance:
             return None, d.reason or "no design within tolerance"
         q, method = d.q, method or d.method
     plan = plan_sequence(calibrated, [Stop(f"{name}: {method or 'field task from the final pose'}", q, None, B_target)],
-                         q_home=bench.robot.joints())
-    result, recs = bench.run(plan, name, calibrated)
+                         q_home=lab.robot.joints())
+    result, recs = lab.run(plan, name, calibrated)
     return (recs[-1] if recs else None), result.stopped
 
 
-def _final_result(bench: Bench, rec: dict, axis_true, method, stopped) -> FinalStage:
-    B_true = bench.truth.state(true_joints(rec)).B_sensor
-    axis_sensor = bench.truth.sensor_rot.T @ axis_true
+def _final_result(lab: RehearsalLab, rec: dict, axis_true, method, stopped) -> FinalStage:
+    B_true = lab.truth.state(true_joints(rec)).B_sensor
+    axis_sensor = lab.truth.sensor_rot.T @ axis_true
     magnitude = float(np.linalg.norm(B_true) * 1e3)
-    holding = bench.robot.holding_torques() if hasattr(bench.robot, "holding_torques") else None
+    holding = lab.robot.holding_torques() if hasattr(lab.robot, "holding_torques") else None
     return FinalStage(True, method, stopped, float(np.degrees(angular_error(B_true, axis_sensor))), magnitude,
-                      abs(magnitude - bench.exp.targets.final_field_mT), list(rec["B_meas_mT"]), holding)
+                      abs(magnitude - lab.exp.targets.final_field_mT), list(rec["B_meas_mT"]), holding)
