@@ -23,6 +23,6 @@ moved_modules(__name__, {
     "hall_fit": "calibration.bench.sensor_fit",
     "trajectory": "calibration.bench.trajectory",
     "optimal_trajectory": "calibration.bench.design",
-    "error_sources": "calibration.budget.sources",
+    "error_sources": "calibration.bench.sources",
     "budget_report": "calibration.budget.report",
 })

@@ -13,8 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from calibration.bench.model import Belief, BenchKinematics, SimulatedBench, tilted_sources
 from calibration.bench.sensor_fit import fit_frame_offsets
+from calibration.bench.sources import SOURCES, BenchDraw, _tilt, check_values, only
 from calibration.budget.monte_carlo import ScanPoses, monte_carlo
-from calibration.budget.sources import SOURCES, BenchDraw, _tilt, check_values, only
 from twin.bench.setup import Setup
 from twin.core.rotations import angle_between
 from twin.model.twin import Twin

@@ -1,4 +1,4 @@
-"""A simulated Hall bench with one draw of the error sources (``calibration.budget.sources``): the magnet poses
+"""A simulated Hall bench with one draw of the error sources (``calibration.bench.sources``): the magnet poses
 the arm really takes and the readings the Hall sensor really gives (docs/budget.md section 3).
 
 The twin's belief about the bench (a frame correction or a Hall calibration) is a ``Belief``: a sensor
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calibration.budget.sources import BR_TEMPERATURE_COEFF_PER_K, BenchDraw
+from calibration.bench.sources import BR_TEMPERATURE_COEFF_PER_K, BenchDraw
 from twin.bench.hall_model import HallModel
 from twin.core.lazy import lazy_module
 from twin.field.sources import MagnetSources, ToolField

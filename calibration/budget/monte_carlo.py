@@ -26,8 +26,8 @@ from calibration.bench.design import design_trajectory
 from calibration.bench.fit import NoiseModel, fit_bench
 from calibration.bench.model import Belief, BenchKinematics, SimulatedBench
 from calibration.bench.sensor_fit import fit_frame_offsets
+from calibration.bench.sources import SOURCES, BenchDraw, check_values, only
 from calibration.bench.trajectory import ARC_ALPHA_Y_DEG
-from calibration.budget.sources import SOURCES, BenchDraw, check_values, only
 from twin.bench.hall_model import HallModel
 from twin.core.rotations import angle_between
 from twin.field.targets import PoseTarget, distance_for_field, distance_limits

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.budget.sources import SOURCES
+from calibration.bench.sources import SOURCES
 
 PAPER_MEAN_DEG = 2.9  # seed paper, Fig. 2B text: mean angular error over the octant
 PAPER_MODE_DEG = 2.3  # its mode

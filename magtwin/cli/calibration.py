@@ -159,7 +159,7 @@ def cmd_budget(args) -> int:
 
 def _source_values(items: list[str]) -> dict[str, float]:
     """``NAME=VALUE`` pairs of --set as a dict; ConfigError naming the bad one."""
-    from calibration.budget.sources import SOURCE_NAMES, check_values
+    from calibration.bench.sources import SOURCE_NAMES, check_values
     from twin.core.errors import ConfigError
 
     out = {}

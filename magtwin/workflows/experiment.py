@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from bridge.links.clients import CLIENTS, DEFAULT_CLIENT
-from calibration.budget.sources import check_values
+from calibration.bench.sources import check_values
 from twin.bench.config import format_validation_error
 from twin.core.assets import asset, scene_path
 from twin.core.errors import AssetError, ConfigError
@@ -31,7 +31,7 @@ class ToolSection(_Strict):
 
 
 class BenchSection(_Strict):
-    """``real``: every error source of ``calibration.budget.sources`` drawn from the seed at its value (``sources``
+    """``real``: every error source of ``calibration.bench.sources`` drawn from the seed at its value (``sources``
     overrides them, in the budget's units): the bench ``magtwin budget`` describes. ``ideal``: an exact arm and
     magnet, only the sensor pose and polarization errors below (which the real bench draws instead)."""
 

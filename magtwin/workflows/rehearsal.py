@@ -31,8 +31,8 @@ from bridge.runs.run import Tolerances, execute_plan
 from calibration.bench.design import design_trajectory
 from calibration.bench.fit import NoiseModel, fit_bench, fit_report
 from calibration.bench.model import draw_truth
+from calibration.bench.sources import BR_TEMPERATURE_COEFF_PER_K, SOURCE_NAMES, check_values
 from calibration.budget.monte_carlo import ScanPoses, monte_carlo
-from calibration.budget.sources import BR_TEMPERATURE_COEFF_PER_K, SOURCE_NAMES, check_values
 from calibration.calfile import apply_calibration, load_calibration, write_calibration
 from calibration.nv.axis import angular_error
 from calibration.nv.finish import nv_finish

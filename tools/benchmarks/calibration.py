@@ -9,13 +9,13 @@ import numpy as np
 
 
 def _real_bench(nominal, seed: int, poses):
-    """A simulated real bench (every source of calibration/budget/sources.py at its value, drawn from seed):
+    """A simulated real bench (every source of calibration/bench/sources.py at its value, drawn from seed):
     the true twin, its draw, the arm and Hall sensor, and readings (16 samples) at ``poses``, each with a fresh
     repeatability error (a calibration run without the physics: the arm where it is sent)."""
     from bridge.hall import SimHall
     from bridge.links.sim import SimRobot
     from calibration.bench.model import draw_truth
-    from calibration.budget.sources import check_values
+    from calibration.bench.sources import check_values
     from twin.bench.hall_model import HallModel
 
     truth, draw = draw_truth(nominal, check_values({}), np.random.default_rng(seed), poses[0])
