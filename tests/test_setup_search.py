@@ -25,7 +25,7 @@ SMALL = dict(fields_T=(5e-3,), sphere="octant", step_deg=45.0, region_mm=(-100, 
 
 
 def _grid(sphere, step):
-    ay, az = twin_jobs._grid(*twin_jobs.sphere_ranges(sphere, step), step)
+    ay, az = twin_jobs.angle_grids(*twin_jobs.sphere_ranges(sphere, step), step)
     return tuple(map(float, ay)), tuple(map(float, az))
 
 

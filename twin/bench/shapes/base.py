@@ -15,7 +15,8 @@ has its centre at the origin and tool x along its axis (the stacking direction).
   frame, the polarization is in the solid's own frame (a hole is a solid of -J);
 * ``field(observers, dimensions, polarizations)``: B (T) of solids of this shape at their own origins, at
   observers in their frames, each (n, 3): one call of a magpylib kernel for any number (magpylib is the
-  reference); ``volumes(dimensions)``: each solid's volume (for the dipole moment);
+  reference; by default ``magpylib.func.<kernel>``, a kernel taking ``dimensions``); ``volumes(dimensions)``:
+  each solid's volume (for the dipole moment);
 * ``geom(m)``: its collision shape for MuJoCo, ``(type, size, quat)`` of a geom centred at the origin;
 * ``face_points(m)``: points (K, 2) of its front face in tool (y, z), what meets a part first when touching;
 * ``file_keys``: the tool file's size keys (mm) and the ``MagnetSpec`` field each sets; ``holes``: whether the
@@ -33,6 +34,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from twin.core.lazy import lazy_module
+
+magpy = lazy_module("magpylib")
+
 SIZE_KEYS = ("diameter_mm", "length_mm", "size_mm")  # every size key a tool file's [magnet] may hold
 
 
@@ -40,6 +45,7 @@ class MagnetShape:
     """One kind of magnet (the module docstring states the contract)."""
 
     name: ClassVar[str]
+    kernel: ClassVar[str] = ""  # the magpylib.func function of its solids (cylinder_field, cuboid_field, ...)
     plugin_kind: ClassVar[int | None] = None
     file_keys: ClassVar[dict[str, str]] = {}  # tool-file size key (mm) -> MagnetSpec field (m)
     holes: ClassVar[bool] = False
@@ -79,7 +85,8 @@ class MagnetShape:
 
     @classmethod
     def field(cls, observers: np.ndarray, dimensions: np.ndarray, polarizations: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        return getattr(magpy.func, cls.kernel)(field="B", observers=observers, dimensions=dimensions,
+                                               polarizations=polarizations)
 
     @classmethod
     def volumes(cls, dimensions: np.ndarray) -> np.ndarray:

@@ -9,14 +9,12 @@ import numpy as np
 
 from twin.bench.shapes.base import MagnetShape, register
 from twin.core.errors import MagnetSpecError
-from twin.core.lazy import lazy_module
-
-magpy = lazy_module("magpylib")
 
 
 @register
 class Cuboid(MagnetShape):
     name = "cuboid"
+    kernel = "cuboid_field"
     plugin_kind = 1  # KIND_CUBOID of twin/field/native/magnet_field.c
     file_keys = {"size_mm": "size_m"}
 
@@ -48,11 +46,6 @@ class Cuboid(MagnetShape):
     @classmethod
     def sources(cls, m, J, centre) -> list[tuple]:
         return [(centre, np.eye(3), tuple(m.size_m), np.asarray(J, float))]
-
-    @classmethod
-    def field(cls, observers, dimensions, polarizations) -> np.ndarray:
-        return magpy.func.cuboid_field(field="B", observers=observers, dimensions=dimensions,
-                                       polarizations=polarizations)
 
     @classmethod
     def volumes(cls, dimensions) -> np.ndarray:

@@ -17,9 +17,6 @@ import numpy as np
 
 from twin.bench.shapes.base import MagnetShape, register
 from twin.core.errors import MagnetSpecError
-from twin.core.lazy import lazy_module
-
-magpy = lazy_module("magpylib")
 
 # Rotations taking a magpylib cylinder's local z axis onto magnet-frame axes (+90 deg about y, -90 deg about x),
 # to the last bit as scipy's Rotation gives them (its cos 90 deg is 2.2e-16), without importing scipy.spatial here.
@@ -50,6 +47,7 @@ def local(R: np.ndarray, J: np.ndarray) -> np.ndarray:
 @register
 class Cylinder(MagnetShape):
     name = "cylinder"
+    kernel = "cylinder_field"
     plugin_kind = 0  # KIND_CYLINDER of twin/field/native/magnet_field.c
     file_keys = {"diameter_mm": "diameter_m", "length_mm": "length_m"}
     holes = True
@@ -98,11 +96,6 @@ class Cylinder(MagnetShape):
             length = cls.hole_volume_m3(m) / (math.pi * (m.hole_diameter_m / 2) ** 2)
             out.append((centre, Z_TO_Y, (m.hole_diameter_m, length), local(Z_TO_Y, -J)))
         return out
-
-    @classmethod
-    def field(cls, observers, dimensions, polarizations) -> np.ndarray:
-        return magpy.func.cylinder_field(field="B", observers=observers, dimensions=dimensions,
-                                         polarizations=polarizations)
 
     @classmethod
     def volumes(cls, dimensions) -> np.ndarray:
