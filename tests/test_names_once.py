@@ -9,6 +9,7 @@ import pytest
 
 from bridge.links.clients import CLIENTS
 from magtwin.cli import build_parser
+from twin.bench.holes import HOLES
 from twin.bench.shapes import SHAPES
 from twin.design.methods import METHODS, ORDER
 from twin.planning.planners import PLANNERS
@@ -17,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 FAMILIES = {"design methods": (set(ORDER), "twin/design/methods.py"),
             "planners": (set(PLANNERS), "twin/planning/planners.py"),
             "clients": (set(CLIENTS), "bridge/links/clients.py"),
-            "magnet shapes": (set(SHAPES), "twin/bench/shapes/")}
+            "magnet shapes": (set(SHAPES), "twin/bench/shapes/"),
+            "magnet holes": (set(HOLES), "twin/bench/holes.py")}
 
 
 def _options(parser: argparse.ArgumentParser, path=()):
@@ -43,6 +45,7 @@ def test_the_command_line_offers_exactly_the_librarys_names(options):
     assert {c for _, c in by_option["--client"]} == {CLIENTS} and len(by_option["--client"]) >= 4
     design = dict(by_option["--method"])["design"]
     assert design == METHODS
+    assert {c for _, c in by_option["--hole"]} == {HOLES}
 
 
 def _literal_sequences(path: Path):

@@ -6,6 +6,8 @@ import argparse
 import math
 import re
 
+from twin.bench.holes import HOLES
+
 EXIT_USAGE = 2
 
 
@@ -82,7 +84,7 @@ def add_setup_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--magnet-count", type=number(1, 50, integer=True), help="number of stacked magnets")
     g.add_argument("--magnet-diameter-mm", type=FINITE, help="magnet diameter (default: the tool file's)")
     g.add_argument("--magnet-length-mm", type=FINITE, help="magnet length along tool x (default: the tool file's)")
-    g.add_argument("--hole", choices=["none", "radial", "axial"], help="a hole through the magnet (default: the tool file's)")
+    g.add_argument("--hole", choices=HOLES, help="a hole through the magnet (default: the tool file's)")
     g.add_argument("--hole-diameter-mm", type=FINITE, help="the hole's diameter, with --hole radial or axial")
     g.add_argument("--polarity", choices=["toward", "away"], help="north face toward or away from the sensor")
     g.add_argument("--sensor-mm", nargs=3, type=number(-2000, 2000), metavar=("X", "Y", "Z"),

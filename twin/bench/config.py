@@ -11,7 +11,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, StrictInt, ValidationError
 
-from twin.bench.magnet import GRADES_T, HolderSpec, HoleKind, Magnetisation, MagnetSpec, Polarity, ToolSpec
+from twin.bench.holes import HoleKind
+from twin.bench.magnet import GRADES_T, HolderSpec, Magnetisation, MagnetSpec, Polarity, ToolSpec
 from twin.bench.shapes import shape_of
 from twin.bench.shapes.base import SIZE_KEYS
 from twin.core.assets import asset

@@ -30,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from twin.bench.holes import HOLES, HoleKind
 from twin.bench.shapes import shape_of
 from twin.core.errors import MagnetSpecError, PayloadError
 
@@ -43,7 +44,6 @@ PAYLOAD_KG = 0.3  # Ned2 rated payload
 GRADES_T = {"N35": 1.19, "N38": 1.24, "N40": 1.27, "N42": 1.30, "N45": 1.34, "N48": 1.39, "N50": 1.42,
             "N52": 1.45}
 
-HoleKind = Literal["none", "radial", "axial"]
 Polarity = Literal["toward", "away"]
 Magnetisation = Literal["axial", "diametric"]
 
@@ -121,8 +121,8 @@ class MagnetSpec:
         if self.polarization_T > 1.6:
             raise MagnetSpecError(f"magnet polarization_T {self.polarization_T} T is above any NdFeB grade "
                                   f"(N52 is {GRADES_T['N52']} T)")
-        if self.hole not in ("none", "radial", "axial"):
-            raise MagnetSpecError(f"magnet hole must be one of none, radial, axial; got {self.hole!r}")
+        if self.hole not in HOLES:
+            raise MagnetSpecError(f"magnet hole must be one of {', '.join(HOLES)}; got {self.hole!r}")
         if self.hole != "none":
             if not shape.holes:
                 raise MagnetSpecError(f"a {self.shape} magnet has no fixing hole (hole = \"none\"), got {self.hole!r}")
