@@ -120,11 +120,9 @@ def setup_from_args(args: argparse.Namespace):
 def add_robot_options(p: argparse.ArgumentParser, default: str = "sim", *, hall: bool = False) -> None:
     """``--robot`` and ``--client`` (and with ``hall``, ``--hall``): declared here once for every command that
     drives an arm, the clients' names from ``bridge.links.clients``."""
-    from bridge.links.clients import CLIENTS, DEFAULT_CLIENT
+    from bridge.links.clients import CLIENTS, DEFAULT_CLIENT, ROBOTS_HELP
 
-    robot_help = "sim (the twin as physics)" if default == "sim" else "sim"
-    p.add_argument("--robot", default=default, help=f"{robot_help}, or HOST[:PORT] of a Ned2 or its emulator "
-                                                    f"(default {default})")
+    p.add_argument("--robot", default=default, help=f"{ROBOTS_HELP} (default {default})")
     p.add_argument("--client", choices=CLIENTS, default=DEFAULT_CLIENT,
                    help=f"Niryo client library (default {DEFAULT_CLIENT})")
     if hall:

@@ -1,8 +1,8 @@
 """Names and modules that moved, kept working for one release with a ``DeprecationWarning``.
 
 A package that reorganised calls ``moved_modules(__name__, {"run": "bridge.runs.run", ...})`` in its
-``__init__``: ``import bridge.runs.run`` (and ``from bridge.runs.run import execute_plan``) then loads the module where it
-lives now, under its old name too, and says where it went. No file stays at the old path. ``moved_names`` is the
+``__init__``: the old ``import bridge.run`` (and ``from bridge.run import execute_plan``) then loads the module
+where it lives now, under its old name too, and says where it went. No file stays at the old path. ``moved_names`` is the
 same for names a package's namespace used to hold (``magtwin.fit_bench``): a module-level ``__getattr__``.
 """
 from __future__ import annotations

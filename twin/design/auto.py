@@ -2,9 +2,9 @@
 it came from, as ``auto:axis`` and so on); when none is, the best similarity any of them reached, with every
 method's reason. Methods already evaluated for the target (``known``) are not evaluated again.
 
-``first_within`` is the choice itself, for any list of methods and any further acceptance test: the
-``VectorMagnet`` asks it for poses with room for the sag correction first (``magtwin.instrument.vector_magnet``), and this is
-the one place the ``auto:`` names are given."""
+``first_within`` is the choice itself, for any list of methods and any further acceptance test:
+``FieldDesigner.design(min_clearance_m=...)`` asks it for poses with room (the ``VectorMagnet``'s sag
+correction), and this is the one place the ``auto:`` names are given."""
 from __future__ import annotations
 
 import copy
