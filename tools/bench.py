@@ -28,6 +28,7 @@ from benchmarks.placement import place_scaling  # noqa: E402
 from benchmarks.planning import motion, plan_time  # noqa: E402
 from benchmarks.startup import import_time  # noqa: E402
 from benchmarks.tracking import track  # noqa: E402
+from benchmarks.two_arms import gradient_cost, two_arm_design  # noqa: E402
 
 BENCHMARKS: dict[str, Callable[[], dict]] = {
     "import_time": import_time,
@@ -47,6 +48,8 @@ BENCHMARKS: dict[str, Callable[[], dict]] = {
     "refine": refine,
     "budget": budget,
     "motion": motion,
+    "two_arm_design": two_arm_design,
+    "gradient_cost": gradient_cost,
 }
 
 

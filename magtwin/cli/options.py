@@ -190,3 +190,31 @@ def exactly(n: int) -> type[argparse.Action]:
             setattr(namespace, self.dest, values)
 
     return Exactly
+
+
+def per_arm(n: int, most_arms: int = 4) -> type[argparse.Action]:
+    """An argparse action for ``nargs="+"``: n values per arm (n, 2n, ...), for at most ``most_arms`` arms; the
+    job checks the count against the setup's arms."""
+
+    class PerArm(argparse.Action):
+        def __call__(self, parser, namespace, values, option_string=None):
+            if len(values) % n or len(values) > n * most_arms:
+                parser.error(f"argument {option_string}: expected {n} values per arm ({n} for one arm, {2 * n} for "
+                             f"two, ...), got {len(values)}")
+            setattr(namespace, self.dest, values)
+
+    return PerArm
+
+
+def add_sample_options(p: argparse.ArgumentParser) -> None:
+    """``--sample-size-mm`` and ``--nv-axis``: the sample a field's spread is measured over (twin.field.sample)."""
+    p.add_argument("--sample-size-mm", type=number(0, 20, open_lo=True), metavar="S",
+                   help="report the field's spread over a cube of edge S mm centred on the sensor, edges along the "
+                        "sensor's axes: the largest |B - B(centre)| (mT), angle (deg) and ODMR broadening (MHz)")
+    p.add_argument("--nv-axis", nargs=3, type=FINITE, metavar=("X", "Y", "Z"),
+                   help="the NV axis of the ODMR broadening, sensor frame (default: the field's direction at the "
+                        "centre)")
+
+
+def sample_size_m(args) -> float | None:
+    return None if args.sample_size_mm is None else args.sample_size_mm * 1e-3

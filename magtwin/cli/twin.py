@@ -11,15 +11,18 @@ from magtwin.cli.options import (
     add_json,
     add_planner,
     add_rerun,
+    add_sample_options,
     add_setup_options,
     add_workers,
-    exactly,
     field_and_distance,
     number,
+    per_arm,
+    sample_size_m,
     setup_from_args,
 )
 from magtwin.cli.output import emit
 from twin.design.methods import AUTO, METHODS
+from twin.design.two_arms import OBJECTIVES
 
 ALPHA_Y = number(-90, 90)
 ALPHA_Z = number(-180, 180)
@@ -36,10 +39,13 @@ def add_commands(sub) -> None:
 def _pose_commands(sub) -> None:
     p = _command(sub, "info", cmd_info, "joints and ranges, tool mass, magnet moment, sensor pose")
     p = _command(sub, "field", cmd_field, "B at the sensor for one joint configuration")
-    p.add_argument("--joints", nargs="+", action=exactly(6), type=FINITE, required=True, metavar="Q",
-                   help="joint_1..joint_6 in degrees (radians with --rad)")
+    p.add_argument("--joints", nargs="+", action=per_arm(6), type=FINITE, required=True, metavar="Q",
+                   help="joint_1..joint_6 in degrees (radians with --rad); 6 per arm, in the setup's order")
     p.add_argument("--rad", action="store_true", help="--joints are in radians")
     p.add_argument("--model", choices=["exact", "dipole"], default="exact", help="field model (default exact)")
+    p.add_argument("--gradient", action="store_true",
+                   help="report the gradient tensor at the sensor, dB_i/dx_j in mT/mm, sensor frame")
+    add_sample_options(p)
 
     p = _command(sub, "ik", cmd_ik, "every IK branch of magnet targets (centre and axis), with why each is usable")
     p.add_argument("--targets", required=True, metavar="TARGETS.csv",
@@ -115,6 +121,14 @@ def _motion_commands(sub) -> None:
     _planner(p)
     _order(p)
     add_workers(p)
+    p.add_argument("--objective", choices=OBJECTIVES, default="default",
+                   help="how each target's design is chosen: default (clearance, joint travel), uniform (the least "
+                        "spread over the sample), gradient (two arms: d|B|/ds as asked)")
+    add_sample_options(p)
+    p.add_argument("--gradient-mT-per-mm", type=number(-100, 100), metavar="G",
+                   help="with --objective gradient: d|B|/ds wanted along --gradient-direction")
+    p.add_argument("--gradient-direction", nargs=3, type=FINITE, metavar=("X", "Y", "Z"),
+                   help="with --objective gradient: the direction s, sensor frame")
     p.add_argument("--out", metavar="DIR", help="write design.csv, design.png, plan.json and summary.json here")
 
 
@@ -179,7 +193,8 @@ def cmd_info(args) -> int:
 
 def cmd_field(args) -> int:
     q = args.joints if args.rad else [math.radians(v) for v in args.joints]
-    return emit(args, _jobs().field(setup_from_args(args), q, model=args.model))
+    return emit(args, _jobs().field(setup_from_args(args), q, model=args.model, gradient=args.gradient,
+                                    sample_size_m=sample_size_m(args), nv_axis=args.nv_axis))
 
 
 def cmd_ik(args) -> int:
@@ -228,7 +243,20 @@ def cmd_design(args) -> int:
     return emit(args, _jobs().design(setup_from_args(args), field_T=args.field_mT * 1e-3, sphere=args.sphere,
                                      method=args.method, step_deg=args.step_deg, planner=args.planner, out=args.out,
                                      rerun=args.rerun, workers=args.workers, progress=not args.json,
-                                     order=args.order))
+                                     order=args.order, objective=args.objective, sample_size_m=sample_size_m(args),
+                                     gradient=_gradient_goal(args)))
+
+
+def _gradient_goal(args):
+    """(T/m, direction) of --gradient-mT-per-mm and --gradient-direction (mT/mm = T/m), None when neither is
+    given; one without the other is the job's refusal."""
+    if args.gradient_mT_per_mm is None and args.gradient_direction is None:
+        return None
+    if args.gradient_mT_per_mm is None or args.gradient_direction is None:
+        from twin.core.errors import ConfigError
+
+        raise ConfigError("--gradient-mT-per-mm and --gradient-direction go together")
+    return args.gradient_mT_per_mm, args.gradient_direction
 
 
 def cmd_export_model(args) -> int:

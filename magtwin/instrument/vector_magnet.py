@@ -45,6 +45,8 @@ from twin.core.assets import magtwin_home
 from twin.core.errors import ConfigError, MagtwinError
 from twin.design import FieldDesigner
 from twin.design.base import FieldMatch
+from twin.field.quality import MagnetPoses, sample_spread, sensor_gradient
+from twin.field.sample import MAX_SAMPLE_SIZE_M
 from twin.field.targets import direction
 from twin.model.twin import Twin
 from twin.planning.plans import setup_fingerprint
@@ -79,6 +81,12 @@ class FieldResult(FieldMatch):
         How long the request took.
     refine : RefineResult or None
         With ``refine=True``, the closed-loop finish: the reading's errors before and after (``bridge.refine``).
+    gradient_T_per_m : ndarray, shape (3, 3)
+        The field's gradient at the sensor at the measured joints, G[i, j] = dB_i / dx_j, sensor frame (T/m, the
+        same number as mT/mm).
+    spread : SampleSpread or None
+        How the field strays over the sample (``twin.field.sample``), when the magnet was given a
+        ``sample_size_m``.
     """
 
     B_target_T: np.ndarray
@@ -88,6 +96,8 @@ class FieldResult(FieldMatch):
     method: str
     seconds: float
     refine: object = None
+    gradient_T_per_m: np.ndarray | None = None
+    spread: object = None
 
     ok = True  # a result is always of a reached pose (FieldMatch's errors are nan otherwise)
 
@@ -174,6 +184,9 @@ class VectorMagnet:
     motion : {"smooth", "stops"}
         Each move as one time-optimal motion where the arm executes trajectories (``docs/planning.md`` section
         8), with the last pose's sag fed forward into the command; or a rest-to-rest move per via point.
+    sample_size_m : float, optional
+        The edge of the sample (m, a cube on the sensor): each ``set_field`` result then says how the field strays
+        over it (``FieldResult.spread``). The gradient at the sensor is in every result.
 
     Attributes
     ----------
@@ -195,8 +208,12 @@ class VectorMagnet:
 
     def __init__(self, robot="sim", scene: str | None = None, calibration=None, hall=None, *, client: str = "pyniryo",
                  setup=None, speed: float = 0.3, log_dir=None, method: str = "auto", prefer: str = "clearance",
-                 motion: str = "smooth"):
+                 motion: str = "smooth", sample_size_m: float | None = None):
         _check_kinds(robot=robot, scene=scene, calibration=calibration, hall=hall, setup=setup, log_dir=log_dir)
+        if sample_size_m is not None and not (isinstance(sample_size_m, (int, float)) and not isinstance(
+                sample_size_m, bool) and 0 < sample_size_m <= MAX_SAMPLE_SIZE_M):
+            raise ConfigError(f"sample_size_m must be None or within (0, {MAX_SAMPLE_SIZE_M:g}] m, got {sample_size_m!r}")
+        self.sample_size_m = sample_size_m
         self.setup = _setup(scene, setup, calibration)
         self.twin = Twin(self.setup)
         self.designer = FieldDesigner(self.twin)
@@ -400,8 +417,18 @@ class VectorMagnet:
             self._stopped(err)
             raise
         B_meas = None if reading is None else (reading.B_T if finish is None else finish.B_measured_T)
+        gradient, spread = self._quality(self._q)
         return FieldResult(B_sensor, self.twin.state(self._q).B_sensor, B_meas, self._q.copy(), design.method,
-                           time.perf_counter() - t0, finish)
+                           time.perf_counter() - t0, finish, gradient, spread)
+
+    def _quality(self, q) -> tuple[np.ndarray, object]:
+        """The gradient at the sensor (T/m, sensor frame) and the spread over the sample (or None) at q."""
+        _, _, pos, rot = self.twin.magnet_poses(q[None])
+        poses = MagnetPoses.of([self.twin.field], [pos], [rot], self.twin.field.background_T)
+        gradient = sensor_gradient(poses, self.twin.sensor_pos, self.twin.sensor_rot)[0]
+        if self.sample_size_m is None:
+            return gradient, None
+        return gradient, sample_spread(poses, self.twin.sensor_pos, self.twin.sensor_rot, self.sample_size_m)
 
     def _move(self, q_target, label: str, feed_forward: bool = False) -> np.ndarray:
         """Move to ``q_target`` through the gate, as one smooth motion where the arm executes trajectories;

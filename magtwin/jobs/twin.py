@@ -12,16 +12,21 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from magtwin.jobs import JobResult
+from twin.bench.magnet import PAYLOAD_KG
 from twin.bench.targets_file import read_magnet_targets
 from twin.core.errors import ConfigError
 from twin.core.io import OutputFolder, atomic_write_text, check_replaceable, write_csv, write_json
 from twin.core.progress import working
 from twin.design import FieldDesigner
-from twin.design.methods import METHODS
+from twin.design.methods import METHODS, ORDER
+from twin.design.two_arms import DEFAULT_SAMPLE_M, OBJECTIVES, GradientGoal
 from twin.field.plugin import plugin_library, unavailable_reason
+from twin.field.quality import MagnetPoses, quality_summary, sensor_field
+from twin.field.sample import MAX_SAMPLE_SIZE_M
 from twin.field.targets import direction, distance_limits
 from twin.kinematics import native_ik
 from twin.kinematics.pose_ik import PoseIK
+from twin.model.arms import Arms, check_joint_count
 from twin.model.assembly import assembled_spec
 from twin.model.recording import Recorder
 from twin.model.scenes import import_scene
@@ -32,6 +37,7 @@ from twin.planning.sequence import plan_sequence
 from twin.studies.design_grid import design_table, run_design
 from twin.studies.ramp import ramp_summary, ramp_table, ramp_targets, run_ramp
 from twin.studies.scan import ErrorModel, ScanResult, check_grid_size, collision_summary, grid, result_table, run_scan
+from twin.studies.two_arm_design import run_two_arm_design, two_arm_table
 from twin.studies.workspace import workspace_summary
 
 SPHERES = {"octant": ((0.0, 90.0), (0.0, 90.0)), "full": ((-90.0, 90.0), (-180.0, 170.0))}
@@ -112,22 +118,15 @@ def info(setup) -> JobResult:
         "scene": str(twin.setup.scene),
         "joints": [{"name": n, "lower_deg": round(float(np.degrees(lo)), 3), "upper_deg": round(float(np.degrees(hi)), 3)}
                    for n, (lo, hi) in zip(twin.joint_names, twin.joint_range)],
-        "tool": {
-            "mass_kg": round(tool.mass_kg, 6), "magnets_mass_kg": round(tool.magnets_mass_kg, 6),
-            "holder_mass_kg": round(tool.holder.mass_kg, 6), "payload_kg": 0.3,
-            "magnet_moment_Am2": round(tool.moment_Am2, 6), "magnet_count": tool.count,
-            "magnet_shape": m.shape, **m.shape_class.sizes_mm(m), "magnetisation": "transverse" if m.transverse else "axial",
-            "grade": m.grade, "polarization_T": m.polarization_T, "hole": m.hole,
-            "hole_diameter_mm": m.hole_diameter_m * 1e3 if m.hole != "none" else None,
-            "polarity": tool.polarity, "magnet_offset_mm": round(tool.magnet_offset_m * 1e3, 3),
-            "polarization_tool": _rounded(tool.polarization_direction, 9),
-        },
+        "tool": _tool_info(tool),
         "sensor": {"position_m": _rounded(twin.sensor_pos),
                    "rpy_deg": _rounded(np.degrees(Rotation.from_matrix(twin.sensor_rot).as_euler("xyz")), 4)},
         "base": {"xy_mm": _rounded(np.array(twin.setup.base.xy_m) * 1e3, 3),
                  "yaw_deg": round(math.degrees(twin.setup.base.yaw_rad), 4)},
         "margin_mm": twin.setup.margin_m * 1e3,
         **_field_engine(twin),
+        "arms": [_arm_info(a.name, a.base, a.tool, a.tool_file) for a in setup.arms]
+        or [_arm_info("arm", setup.base, setup.tool, (setup.recipe or {}).get("tool_file"))],
     }
     t = summary["tool"]
     label = m.grade or f"{m.polarization_T} T"
@@ -141,21 +140,100 @@ def info(setup) -> JobResult:
     return JobResult(summary, line)
 
 
-def field(setup, q_rad, model: str = "exact") -> JobResult:
-    """B at the sensor for one joint configuration (rad)."""
+def _tool_info(tool) -> dict:
+    m = tool.magnet
+    return {"mass_kg": round(tool.mass_kg, 6), "magnets_mass_kg": round(tool.magnets_mass_kg, 6),
+            "holder_mass_kg": round(tool.holder.mass_kg, 6), "payload_kg": PAYLOAD_KG,
+            "magnet_moment_Am2": round(tool.moment_Am2, 6), "magnet_count": tool.count,
+            "magnet_shape": m.shape, **m.shape_class.sizes_mm(m), "magnetisation": "transverse" if m.transverse else "axial",
+            "grade": m.grade, "polarization_T": m.polarization_T, "hole": m.hole,
+            "hole_diameter_mm": m.hole_diameter_m * 1e3 if m.hole != "none" else None,
+            "polarity": tool.polarity, "magnet_offset_mm": round(tool.magnet_offset_m * 1e3, 3),
+            "polarization_tool": _rounded(tool.polarization_direction, 9)}
+
+
+def _arm_info(name, base, tool, tool_file) -> dict:
+    """One arm of ``info``'s ``arms``: its name, base pose (mm, deg) and tool (``tool``'s keys, and its file)."""
+    return {"name": name, "base_mm_deg": [round(v, 6) for v in base.mm_deg],
+            "tool": {**_tool_info(tool), "file": tool_file}}
+
+
+def field(setup, q_rad, model: str = "exact", *, gradient: bool = False, sample_size_m: float | None = None,
+          nv_axis=None) -> JobResult:
+    """B at the sensor for one joint configuration (rad; 6 per arm, in the setup's order), with the gradient
+    tensor and the spread over a sample when asked (``twin.field.quality``)."""
+    check_sample_options(sample_size_m, nv_axis)
+    if len(setup.arms) > 1:
+        return _arms_field(setup, q_rad, model, gradient, sample_size_m, nv_axis)
     twin = Twin(setup)
-    s = twin.state(twin.validate_joints(q_rad), model=model)
+    s = twin.state(twin.validate_joints(check_joint_count(setup.arm_names, q_rad)), model=model)
     # with a calibration, B_sensor is the reading its Hall chip gives (gains and offset); B_field the field itself
     summary = {"joints_deg": _rounded(np.degrees(s.q), 4), "B_sensor_mT": _rounded(twin.hall_reading(s.B_sensor) * 1e3),
                "B_field_sensor_mT": _rounded(s.B_sensor * 1e3),
                "B_world_mT": _rounded(s.B_world * 1e3), "B_magnitude_mT": round(float(np.linalg.norm(s.B_sensor) * 1e3), 6),
                "magnet_position_m": _rounded(s.magnet_pos), "magnet_axis_world": _rounded(s.magnet_axis),
                "distance_m": round(float(s.distance_m), 6), "field_model": model}
+    poses = MagnetPoses.of([twin.field], [s.magnet_pos], [s.magnet_rot], twin.field.background_T)
+    summary.update(quality_summary(poses, twin.sensor_pos, twin.sensor_rot, gradient=gradient,
+                                   sample_size_m=sample_size_m, nv_axis=nv_axis, model=model))
     bs = summary["B_sensor_mT"]
     line = (f"B at the sensor, sensor frame: ({bs[0]:.4f}, {bs[1]:.4f}, {bs[2]:.4f}) mT, |B| = "
             f"{summary['B_magnitude_mT']:.4f} mT; magnet centre {summary['magnet_position_m']} m, "
             f"{summary['distance_m'] * 1e3:.2f} mm from the sensor")
-    return JobResult(summary, line)
+    return JobResult(summary, line + _quality_text(summary))
+
+
+def check_sample_options(sample_size_m, nv_axis) -> None:
+    """ConfigError unless the sample's edge is within (0, 20] mm and the NV axis is 3 finite numbers, not all 0."""
+    if sample_size_m is not None and not (math.isfinite(sample_size_m) and 0 < sample_size_m <= MAX_SAMPLE_SIZE_M):
+        raise ConfigError(f"--sample-size-mm must be within (0, {MAX_SAMPLE_SIZE_M * 1e3:g}] mm, got "
+                          f"{sample_size_m * 1e3:g}")
+    if nv_axis is not None:
+        a = np.asarray(nv_axis, float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) == 0:
+            raise ConfigError(f"--nv-axis needs 3 finite components, not all zero (sensor frame), got {nv_axis}")
+        if sample_size_m is None:
+            raise ConfigError("--nv-axis is the axis of the ODMR broadening over a sample: give --sample-size-mm too")
+
+
+def _quality_text(summary: dict) -> str:
+    parts = []
+    if "gradient_norm_mT_per_mm" in summary:
+        parts.append(f"gradient |G| = {summary['gradient_norm_mT_per_mm']:.4g} mT/mm")
+    if "spread_mT" in summary:
+        parts.append(f"over a {summary['sample_size_mm']:g} mm sample the field strays by {summary['spread_mT']:.4g} mT "
+                     f"and {summary['spread_angle_deg']:.3g} deg, broadening the ODMR line by "
+                     f"{summary['odmr_broadening_MHz']:.3g} MHz")
+    return "".join(f"; {p}" for p in parts)
+
+
+def _arms_field(setup, q_rad, model, gradient, sample_size_m, nv_axis) -> JobResult:
+    """``field`` for a bench of several arms: the sum of every magnet's field, each arm's share, and the load the
+    magnets put on each other's arms."""
+    arms = Arms(setup, model)
+    qs = arms.split(q_rad)
+    states = [t.state(q, model=model) for t, q in zip(arms.twins, qs)]
+    poses = arms.magnet_poses([q[None] for q in qs])
+    B_sensor = sensor_field(poses, arms.sensor_pos, arms.sensor_rot, model)[0]
+    B_world = arms.sensor_rot @ B_sensor
+    summary = {"joints_deg": _rounded(np.degrees(np.concatenate(qs)), 4),
+               "B_sensor_mT": _rounded(arms.twins[0].hall_reading(B_sensor) * 1e3),
+               "B_field_sensor_mT": _rounded(B_sensor * 1e3), "B_world_mT": _rounded(B_world * 1e3),
+               "B_magnitude_mT": round(float(np.linalg.norm(B_sensor) * 1e3), 6), "field_model": model,
+               "arms": [{"name": name, "joints_deg": _rounded(np.degrees(s.q), 4),
+                         "B_own_sensor_mT": _rounded((s.B_sensor - arms.sensor_rot.T @ t.field.background_T) * 1e3),
+                         "magnet_position_m": _rounded(s.magnet_pos), "magnet_axis_world": _rounded(s.magnet_axis),
+                         "distance_m": round(float(s.distance_m), 6)}
+                        for name, t, s in zip(arms.names, arms.twins, states)],
+               "loads": [load.as_dict() for load in arms.loads(qs)],
+               "arm_contacts": [c.__dict__ for c in arms.between.contacts(qs)]}
+    summary.update(quality_summary(poses, arms.sensor_pos, arms.sensor_rot, gradient=gradient,
+                                   sample_size_m=sample_size_m, nv_axis=nv_axis, model=model))
+    bs = summary["B_sensor_mT"]
+    line = (f"B at the sensor from {len(arms)} arms, sensor frame: ({bs[0]:.4f}, {bs[1]:.4f}, {bs[2]:.4f}) mT, |B| = "
+            f"{summary['B_magnitude_mT']:.4f} mT; "
+            + "; ".join(f"{a['name']}'s magnet {a['distance_m'] * 1e3:.1f} mm away" for a in summary["arms"]))
+    return JobResult(summary, line + _quality_text(summary))
 
 
 def ik(setup, targets) -> JobResult:
@@ -357,21 +435,31 @@ def _sequence_order(order: str) -> str:
 
 
 def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0, planner="roadmap", out=None,
-           rerun=None, workers=None, progress=False, order="tour") -> JobResult:
+           rerun=None, workers=None, progress=False, order="tour", objective="default", sample_size_m=None,
+           gradient=None) -> JobResult:
     """Collision-free field design over the sphere (Fig. 3B-E and beyond): design.csv, design.png, plan.json
-    (``progress``: a bar on stderr; ``order`` of the plan's targets, as ``plan``'s)."""
+    (``progress``: a bar on stderr; ``order`` of the plan's targets, as ``plan``'s). ``objective`` chooses among
+    each target's designs: ``default`` (clearance, travel), ``uniform`` (the least spread over a sample of edge
+    ``sample_size_m``, 1 mm unless given) or, for two arms, ``gradient`` (``gradient``: (T/m, direction in the
+    sensor frame), d|B|/ds along it)."""
     from twin.studies.figures import design_figure
 
     if method not in METHODS:
         raise ConfigError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    sample_size_m = _design_sample(objective, sample_size_m, gradient, len(setup.arms) > 1)
     ay, az = angle_grids(*sphere_ranges(sphere, step_deg), step_deg)
+    if len(setup.arms) > 1:
+        return _two_arm_design(setup, field_T, ay, az, objective, sample_size_m, gradient, out, progress)
     folder = OutputFolder(out, "design") if out else None
     twin = Twin(setup)
     designer = FieldDesigner(twin)
     designer.validate_target(np.array([field_T, 0, 0]))  # refuse an unmakeable |B| before the grid
     methods = ("axis",) if method in ("auto", "axis") else ("axis", method)
+    if objective == "uniform" and method == "auto":
+        methods = ORDER  # the most uniform of every method's designs, not only the first method's
     with _bar("design: targets", len(ay) * len(az), progress) as bar:
-        result = run_design(twin, field_T, ay, az, methods, designer, progress=bar, workers=workers, primary=method)
+        result = run_design(twin, field_T, ay, az, methods, designer, progress=bar, workers=workers, primary=method,
+                            objective=objective, sample_size_m=sample_size_m)
     summary = result.summary()
     done = [p.chosen for p in result.points if p.covered(p.chosen)]
     record_poses(rerun, twin, [d.q for d in done], [d.B_achieved for d in done], [d.B_target for d in done])
@@ -386,6 +474,42 @@ def design(setup, *, field_T=5e-3, sphere="octant", method="auto", step_deg=10.0
             write_json(tmp / "summary.json", summary)
     cov = ", ".join(f"{m} {100 * v:.0f} %" for m, v in summary["coverage"].items())
     return JobResult(summary, f"{setup.scene}: coverage of the solid angle (S >= 0.95, <= 1 deg) {cov}", out)
+
+
+def _design_sample(objective, sample_size_m, gradient, two_arms: bool) -> float | None:
+    """The sample a design reports its spread over (1 mm for an objective that needs one and was given none),
+    after checking the objective fits the setup."""
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"--objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    if objective == "gradient" and not two_arms:
+        raise ConfigError("--objective gradient needs two arms ([[arm]] tables in --setup): a single magnet's gradient "
+                          "at the sensor follows from its field, it cannot be chosen")
+    if (objective == "gradient") != (gradient is not None):
+        raise ConfigError("--objective gradient goes with --gradient-mT-per-mm G and --gradient-direction X Y Z, "
+                          "and they with it")
+    check_sample_options(sample_size_m, None)
+    if sample_size_m is None and (objective != "default" or two_arms):
+        return DEFAULT_SAMPLE_M
+    return sample_size_m
+
+
+def _two_arm_design(setup, field_T, ay, az, objective, sample_size_m, gradient, out, progress) -> JobResult:
+    """``design`` for a bench of two arms (``twin.studies.two_arm_design``): design.csv and summary.json."""
+    arms = Arms(setup)
+    goal = GradientGoal(gradient[0], np.asarray(gradient[1], float)) if gradient is not None else None
+    with _bar("design: targets", len(ay) * len(az), progress) as bar:
+        grid = run_two_arm_design(arms, field_T, ay, az, objective="uniform" if objective == "default" else objective,
+                                  sample_size_m=sample_size_m, goal=goal, progress=bar)
+    summary = {**grid.summary(), "scene": str(setup.scene), "arm_names": list(arms.names),
+               "plan": "not written: plans for two arms are not built yet (docs/two_arms.md section 6)"}
+    if out:
+        with OutputFolder(out, "design") as tmp:
+            write_csv(tmp / "design.csv", *two_arm_table(grid))
+            write_json(tmp / "summary.json", summary)
+    ratio = summary["spread_ratio_median"]
+    return JobResult(summary, f"{setup.scene}, two arms ({objective}): {100 * summary['coverage_targets']:.0f} % of "
+                              f"{summary['n_targets']} targets designed; spread over the {sample_size_m * 1e3:g} mm "
+                              f"sample {ratio if ratio is not None else 'n/a'} x the best single arm's (median)", out)
 
 
 def scene_import(mesh, *, name, units, pose, sample) -> JobResult:

@@ -47,6 +47,7 @@ from twin.core.progress import Progress
 from twin.core.rotations import angle_between
 from twin.design import FieldDesigner, similarity
 from twin.design.methods import QUICK_ORDER
+from twin.field.quality import MagnetPoses, quality_summary
 from twin.field.targets import direction
 from twin.model.recording import Recorder
 from twin.model.twin import Twin
@@ -156,6 +157,7 @@ class FinalStage:
     holding: dict | None = None
     open_loop: dict | None = None  # angle_to_nv_axis_deg and magnitude_error_mT before the finish
     finish: dict | None = None
+    across_sample: dict | None = None  # the true field's gradient and spread over the NV's sample, final pose
 
     def summary(self) -> dict:
         if not self.ok:
@@ -163,7 +165,8 @@ class FinalStage:
         return {"ok": True, "method": self.method, "run_stopped": self.run_stopped,
                 "angle_to_nv_axis_deg": self.angle_to_nv_axis_deg, "magnitude_mT": self.magnitude_mT,
                 "magnitude_error_mT": self.magnitude_error_mT, "B_measured_mT": self.B_measured_mT,
-                "holding": self.holding, "open_loop": self.open_loop, "finish": self.finish}
+                "holding": self.holding, "open_loop": self.open_loop, "finish": self.finish,
+                "across_sample": self.across_sample}
 
 
 @dataclass
@@ -559,4 +562,17 @@ def _final_result(lab: RehearsalLab, rec: dict, axis_true, method, stopped) -> F
     magnitude = float(np.linalg.norm(B_true) * 1e3)
     holding = lab.robot.holding_torques() if hasattr(lab.robot, "holding_torques") else None
     return FinalStage(True, method, stopped, float(np.degrees(angular_error(B_true, axis_sensor))), magnitude,
-                      abs(magnitude - lab.exp.targets.final_field_mT), list(rec["B_meas_mT"]), holding)
+                      abs(magnitude - lab.exp.targets.final_field_mT), list(rec["B_meas_mT"]), holding,
+                      across_sample=_across_sample(lab.truth, true_joints(rec), axis_sensor))
+
+
+REHEARSAL_SAMPLE_M = 0.5e-3  # the diamond the report measures the field's spread over (a cube of this edge)
+
+
+def _across_sample(truth, q, nv_axis_sensor) -> dict:
+    """The true field's gradient at the sensor and its spread over a REHEARSAL_SAMPLE_M diamond, the ODMR
+    broadening along the true NV axis (``twin.field.quality``)."""
+    _, _, pos, rot = truth.magnet_poses(np.asarray(q, float)[None])
+    poses = MagnetPoses.of([truth.field], [pos], [rot], truth.field.background_T)
+    return quality_summary(poses, truth.sensor_pos, truth.sensor_rot, gradient=True, sample_size_m=REHEARSAL_SAMPLE_M,
+                           nv_axis=nv_axis_sensor)

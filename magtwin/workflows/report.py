@@ -86,8 +86,20 @@ def report_markdown(s: dict) -> str:
               f"{number_or_na((f.get('finish') or {}).get('sigma_deg'))} |", "",
               "The NV finish (`calibration.nv.finish`) probes fields 30 deg around the axis and refits it from the "
               "NV's own lines; it turns the field only when the misalignment it sees is significant, and corrects "
-              "the magnitude from the lines' absolute |B|.", ""]
+              "the magnitude from the lines' absolute |B|.", "", *_across_sample_lines(f.get("across_sample"))]
     return "\n".join(lines)
+
+
+def _across_sample_lines(a: dict | None) -> list[str]:
+    """The final field across the diamond (``twin.field.quality``): what one magnet leaves of a uniform field."""
+    if not a:
+        return []
+    return ["### Across the sample", "",
+            f"Over a {a['sample_size_mm']:g} mm diamond centred on the NV the true field strays by "
+            f"{number_or_na(a['spread_mT'], 4)} mT and {number_or_na(a['spread_angle_deg'], 3)} deg (gradient |G| = "
+            f"{number_or_na(a['gradient_norm_mT_per_mm'], 4)} mT/mm), broadening an ensemble's ODMR line along the NV "
+            f"axis by {number_or_na(a['odmr_broadening_MHz'], 3)} MHz. A second arm can cancel the gradient "
+            f"(`docs/two_arms.md`).", ""]
 
 
 def _vec(v) -> str:

@@ -9,7 +9,7 @@ and the Ned2's own Cartesian frame are relative to ``base_link``; fields, target
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +17,7 @@ import numpy as np
 from twin.bench.magnet import ToolSpec
 from twin.bench.ned2 import ROBOT_BODIES
 from twin.core.errors import ConfigError
-from twin.core.rotations import rpy_to_matrix
+from twin.core.rotations import rpy_to_matrix, wxyz_from_matrix
 
 MAX_BACKGROUND_T = 0.1  # per component, as the command line's --background-mT
 DEFAULT_SENSOR_POSITION_M = (0.38, 0.08, 0.10)  # the whole 5 mT octant is reachable from here
@@ -61,7 +61,7 @@ class SensorPose:
 
 @dataclass(frozen=True)
 class BasePose:
-    """Where the robot base stands on the table.
+    """Where the robot base stands: ``base_link``'s pose in the world.
 
     Attributes
     ----------
@@ -69,31 +69,60 @@ class BasePose:
         Position of ``base_link`` on the table, world frame (m); at most 2 m from the origin.
     yaw_rad : float
         Its turn about world z (rad).
+    z_m, roll_rad, pitch_rad : float
+        Its height above the table (m, within 2 m) and tilts (rad): a base on a riser or a wall. Zero for an arm
+        on the table. The rotation is extrinsic x-y-z (roll, then pitch, then yaw, about the world's axes), as in
+        scene files.
     """
 
     xy_m: tuple[float, float] = (0.0, 0.0)
     yaw_rad: float = 0.0
+    z_m: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        values = tuple(self.xy_m) + (self.yaw_rad,)
-        if len(values) != 3 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
-            raise ConfigError(f"robot base pose needs a finite x, y and yaw, got {self.xy_m}, {self.yaw_rad}")
-        if max(abs(v) for v in self.xy_m) > 2.0:
-            raise ConfigError(f"robot base at {tuple(round(v * 1e3) for v in self.xy_m)} mm is off any table "
-                              f"(|x|, |y| <= 2000 mm)")
+        values = tuple(self.xy_m) + (self.yaw_rad, self.z_m, self.roll_rad, self.pitch_rad)
+        if len(values) != 6 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+            raise ConfigError(f"robot base pose needs a finite x, y, z and roll, pitch, yaw, got {self.xy_m}, "
+                              f"z {self.z_m}, rpy {(self.roll_rad, self.pitch_rad, self.yaw_rad)}")
+        if max(abs(v) for v in (*self.xy_m, self.z_m)) > 2.0:
+            where = tuple(round(v * 1e3) for v in (*self.xy_m, self.z_m))
+            raise ConfigError(f"robot base at {where} mm is off any table (|x|, |y|, |z| <= 2000 mm)")
+
+    @classmethod
+    def from_mm_deg(cls, values) -> "BasePose":
+        """From ``[x, y, z, roll, pitch, yaw]`` in mm and degrees (a setup file's ``base_mm_deg``)."""
+        x, y, z, roll, pitch, yaw = (float(v) for v in values)
+        return cls((x * 1e-3, y * 1e-3), math.radians(yaw), z * 1e-3, math.radians(roll), math.radians(pitch))
+
+    @property
+    def mm_deg(self) -> list[float]:
+        """``[x, y, z, roll, pitch, yaw]`` in mm and degrees."""
+        return [*(v * 1e3 for v in (*self.xy_m, self.z_m)),
+                *(math.degrees(a) for a in (self.roll_rad, self.pitch_rad, self.yaw_rad))]
 
     @property
     def is_origin(self) -> bool:
-        return self.xy_m == (0.0, 0.0) and self.yaw_rad == 0.0
+        return self.xy_m == (0.0, 0.0) and not any((self.yaw_rad, self.z_m, self.roll_rad, self.pitch_rad))
 
     @property
     def rotation(self) -> np.ndarray:
-        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        if self.roll_rad or self.pitch_rad:
+            return rpy_to_matrix((self.roll_rad, self.pitch_rad, self.yaw_rad))
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)  # on the table: a turn about z, in closed form
         return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
     @property
+    def quat_wxyz(self) -> list[float]:
+        if self.roll_rad or self.pitch_rad:
+            return list(wxyz_from_matrix(self.rotation))
+        half = self.yaw_rad / 2
+        return [math.cos(half), 0.0, 0.0, math.sin(half)]
+
+    @property
     def position(self) -> np.ndarray:
-        return np.array([self.xy_m[0], self.xy_m[1], 0.0])
+        return np.array([self.xy_m[0], self.xy_m[1], self.z_m])
 
     def to_base(self, points_world) -> np.ndarray:
         """World points (..., 3) in the base frame."""
@@ -148,6 +177,34 @@ class ArmCorrection:
 
 
 @dataclass(frozen=True)
+class ArmSpec:
+    """One arm of a bench of several: its name, where its base stands, the tool it holds (a setup file's
+    ``[[arm]]``). The robot itself is the Ned2 of ``assets/mjcf/ned2.xml`` for every arm.
+
+    Attributes
+    ----------
+    name : str
+        Its name (letters, digits, ``_`` and ``-``; unique in the setup): how commands and reports call it.
+    base : BasePose
+        Its base pose in the world.
+    tool : ToolSpec
+        The magnet tool it holds.
+    tool_file : str or None
+        The tool file it came from (absolute), if any: what ``magtwin info`` reports.
+    """
+
+    name: str
+    base: BasePose = field(default_factory=BasePose)
+    tool: ToolSpec = field(default_factory=ToolSpec)
+    tool_file: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.name, str) and self.name and len(self.name) <= 32
+                and all(c.isalnum() or c in "_-" for c in self.name)):
+            raise ConfigError(f"arm name {self.name!r}: 1-32 letters, digits, '_' or '-'")
+
+
+@dataclass(frozen=True)
 class Setup:
     """Everything that defines one bench, SI inside: what every ``Twin`` is built from.
 
@@ -177,6 +234,10 @@ class Setup:
     recipe : dict or None
         The setup options it was built from, files as absolute paths (``twin.bench.setup_file.SetupOptions``):
         a plan keeps them, so that ``magtwin run`` rebuilds the setup the plan was made for.
+    arms : tuple of ArmSpec
+        Every arm of a bench of several, in the setup file's order (empty: the one arm of ``base`` and
+        ``tool``). The first arm's base and tool are then ``base`` and ``tool``, so everything made for one
+        arm sees the first (``arm_setups`` gives each arm's own).
 
     Examples
     --------
@@ -195,6 +256,7 @@ class Setup:
     arm: ArmCorrection = field(default_factory=ArmCorrection)  # joint zeros (a calibration's), link errors
     calibration_rms_T: float | None = None  # the calibration's residual RMS (T, per component), for the field check
     recipe: dict | None = field(default=None, compare=False)  # the options it was built from (plans keep them)
+    arms: tuple[ArmSpec, ...] = ()  # a bench of several arms; empty for one
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.margin_m) and 0 <= self.margin_m <= 0.05):
@@ -205,3 +267,24 @@ class Setup:
             raise ConfigError(f"a background field of {max(abs(b) for b in self.background_T) * 1e3:.3g} mT: at most "
                               f"{MAX_BACKGROUND_T * 1e3:g} mT per component (the Earth's is 0.05 mT; a lab magnet "
                               f"nearby, a few mT)")
+        if self.arms:
+            names = [a.name for a in self.arms]
+            if len(set(names)) != len(names):
+                raise ConfigError(f"arm names must differ, got {names}")
+            if self.base != self.arms[0].base or self.tool != self.arms[0].tool:
+                raise ConfigError("a setup of several arms has the first arm's base and tool as its own")
+
+    @property
+    def arm_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.arms) if self.arms else ("arm",)
+
+    def arm_setups(self) -> tuple["Setup", ...]:
+        """Each arm's own one-arm setup: its base and tool, the shared scene, sensor (and its Hall gains),
+        background and margin. The first keeps the calibration's arm corrections; the others are nominal
+        (docs/two_arms.md section 4)."""
+        if not self.arms:
+            return (self,)
+        first = replace(self, arms=())
+        rest = tuple(replace(first, base=a.base, tool=a.tool, calibration=None,
+                             arm=ArmCorrection(), calibration_rms_T=None) for a in self.arms[1:])
+        return (first, *rest)

@@ -18,6 +18,17 @@ units (mm, degrees, mT); relative paths in a file are relative to the file's fol
     file = ""                     # a tool .toml; or give [magnet] and [holder] here as in a tool file
     [magnet] ...
     [holder] ...
+
+A bench of several arms lists them instead of ``[base]`` (docs/two_arms.md); an arm without ``tool`` holds the
+setup's::
+
+    [[arm]]
+    name = "a"
+    base_mm_deg = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]      # x, y, z (mm), roll, pitch, yaw (deg, extrinsic x-y-z)
+    tool = "tools/magnet_a.toml"
+    [[arm]]
+    name = "b"
+    base_mm_deg = [700.0, 0.0, 0.0, 0.0, 0.0, 180.0]
 """
 from __future__ import annotations
 
@@ -29,7 +40,7 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, ValidationError
 
 from twin.bench.config import format_validation_error, load_tool, parse_tool
-from twin.bench.setup import DEFAULT_MARGIN_M, BasePose, SensorPose, Setup
+from twin.bench.setup import DEFAULT_MARGIN_M, ArmSpec, BasePose, SensorPose, Setup
 from twin.core.errors import ConfigError
 from twin.core.textfiles import read_toml
 
@@ -67,6 +78,12 @@ class _ToolSection(_Strict):
     file: str = ""
 
 
+class _ArmSection(_Strict):
+    name: str
+    base_mm_deg: Annotated[list[FiniteFloat], Field(min_length=6, max_length=6)] = [0.0] * 6
+    tool: str = ""  # a tool file; empty: the setup's tool
+
+
 class SetupFile(BaseModel):
     model_config = ConfigDict(extra="forbid")
     setup: _SetupSection = _SetupSection()
@@ -76,6 +93,7 @@ class SetupFile(BaseModel):
     tool: _ToolSection = _ToolSection()
     magnet: dict | None = None
     holder: dict | None = None
+    arm: list[_ArmSection] | None = None
 
 
 @dataclass
@@ -145,8 +163,11 @@ def build_setup(o: SetupOptions) -> tuple[Setup, str | None]:
     background = o.background_mT if o.background_mT is not None else f.background.field_mT
     margin_mm = o.margin_mm if o.margin_mm is not None else f.setup.margin_mm
     base = BasePose(xy_m=(f.base.xy_mm[0] * 1e-3, f.base.xy_mm[1] * 1e-3), yaw_rad=math.radians(f.base.yaw_deg))
+    arms = _arms(f, o, folder, tool)
+    if arms:
+        base, tool = arms[0].base, arms[0].tool
     setup = Setup(scene=scene, tool=tool, sensor=sensor, background_T=tuple(b * 1e-3 for b in background),
-                  margin_m=margin_mm * 1e-3, base=base, recipe=recipe(o))
+                  margin_m=margin_mm * 1e-3, base=base, recipe=recipe(o), arms=arms)
     return setup, (o.calibration or _resolve(f.setup.calibration, folder) or None)
 
 
@@ -163,6 +184,33 @@ def _tool(f: SetupFile, o: SetupOptions, folder):
         inline = {k: v for k, v in (("magnet", f.magnet), ("holder", f.holder)) if v is not None}
         return parse_tool(inline, where=f"{o.setup_file} [magnet]/[holder]", overrides=overrides)
     return load_tool(None, overrides=overrides)
+
+
+MAX_ARMS = 4
+
+
+def _arms(f: SetupFile, o: SetupOptions, folder, setup_tool) -> tuple[ArmSpec, ...]:
+    """The ``[[arm]]`` tables as ArmSpecs: each its base and its own tool file, or the setup's tool (which the
+    command line's tool options shape)."""
+    if not f.arm:
+        return ()
+    if "base" in f.model_fields_set:
+        raise ConfigError(f"setup file {o.setup_file} gives both [base] and [[arm]]: each arm's base_mm_deg takes the "
+                          f"place of [base]")
+    if len(f.arm) > MAX_ARMS:
+        raise ConfigError(f"setup file {o.setup_file} lists {len(f.arm)} arms: at most {MAX_ARMS}")
+    arms = []
+    for a in f.arm:
+        where = f"{o.setup_file} [[arm]] {a.name!r}"
+        x, y, z, *angles = a.base_mm_deg
+        if max(abs(v) for v in (x, y, z)) > 2000 or max(abs(v) for v in angles) > 360:
+            raise ConfigError(f"{where}: base_mm_deg = {a.base_mm_deg}: x, y, z within 2000 mm, angles within "
+                              f"360 deg")
+        path = _resolve(a.tool, folder) if a.tool else None
+        tool = load_tool(path) if path else setup_tool
+        arms.append(ArmSpec(a.name, BasePose.from_mm_deg(a.base_mm_deg), tool,
+                            str(Path(path).resolve()) if path else None))
+    return tuple(arms)
 
 
 def _sensor(f: SetupFile, o: SetupOptions) -> SensorPose | None:

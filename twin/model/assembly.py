@@ -175,9 +175,8 @@ def _place_base(spec: mujoco.MjSpec, setup: Setup) -> None:
     if setup.base.is_origin:
         return
     base = spec.body("base_link")
-    base.pos = [setup.base.xy_m[0], setup.base.xy_m[1], 0.0]
-    half = setup.base.yaw_rad / 2
-    base.quat = [np.cos(half), 0.0, 0.0, np.sin(half)]
+    base.pos = list(setup.base.position)
+    base.quat = setup.base.quat_wxyz
 
 
 def _correct_arm(spec: mujoco.MjSpec, setup: Setup) -> None:

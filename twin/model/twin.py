@@ -196,6 +196,12 @@ class Twin:
         self.data.qpos[self.assembly.joint_qpos] = q
         mujoco.mj_kinematics(self.model, self.data)
 
+    def wrist_position(self, q) -> np.ndarray:
+        """The wrist centre (joint 5's anchor) in the world at configuration q (6,): the pivot of the load a
+        magnet puts on the arm (``twin.field.forces``)."""
+        self._kinematics(self.validate_joints(q))
+        return self.data.xanchor[self.model.joint("joint_5").id].copy()
+
     def magnet_poses(self, Q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Tool and magnet poses for configurations Q (N,6): tool_pos, tool_rot, magnet_pos, magnet_rot."""
         return self.kinematic_poses(np.atleast_2d(self.validate_joints(Q)))

@@ -7,7 +7,9 @@ import numpy as np
 
 from twin.core.parallel import map_ordered
 from twin.design import Design, FieldDesigner, choose
+from twin.design.base import Candidates
 from twin.design.methods import ORDER
+from twin.design.uniform import design_spreads, most_uniform
 from twin.field.targets import direction
 from twin.planning.sequence import Stop
 from twin.studies.scan import DirectionGrid, check_grid_size, meander
@@ -23,6 +25,8 @@ class DesignPoint:
     designs: dict[str, Design]  # per method
     auto: Design
     primary: str = "auto"  # the method whose designs the grid's plan and table use
+    spread_T: float = float("nan")  # the chosen design's spread over the sample (T), when a sample is given
+    default_spread_T: float = float("nan")  # the default choice's spread, for the gain of --objective uniform
 
     @property
     def chosen(self) -> Design:
@@ -45,6 +49,8 @@ class DesignGrid(DirectionGrid):
     """
     field_T: float
     points: list[DesignPoint] = field(default_factory=list)
+    objective: str = "default"
+    sample_size_m: float | None = None  # the sample the spread is reported over (None: not reported)
 
     def coverage(self, method: str | None = "auto") -> float:
         """The covered fraction of the solid angle the grid spans, by ``method`` (``auto``, one of the methods
@@ -69,7 +75,19 @@ class DesignGrid(DirectionGrid):
                 "auto_S_ge_0.99": s99, "auto_methods_used": used,
                 "auto_angle_error_deg_max": float(max((np.degrees(d.angle_error_rad) for d in auto_ok), default=np.nan)),
                 "auto_amplitude_error_mT_max": float(max((d.amplitude_error_T * 1e3 for d in auto_ok), default=np.nan)),
-                "auto_clearance_mm_min": float(min((d.clearance_m * 1e3 for d in auto_ok), default=np.nan))}
+                "auto_clearance_mm_min": float(min((d.clearance_m * 1e3 for d in auto_ok), default=np.nan)),
+                **self.spread_summary()}
+
+    def spread_summary(self) -> dict:
+        """The objective, and with a sample the medians of the spread (mT) and of the default choice's over it."""
+        if self.sample_size_m is None:
+            return {} if self.objective == "default" else {"objective": self.objective}
+        chosen = np.array([p.spread_T for p in self.points])
+        default = np.array([p.default_spread_T for p in self.points])
+        ok = np.isfinite(chosen) & np.isfinite(default) & (chosen > 0)
+        return {"objective": self.objective, "sample_size_mm": self.sample_size_m * 1e3,
+                "spread_mT_median": _median(chosen * 1e3), "default_spread_mT_median": _median(default * 1e3),
+                "spread_gain_median": _median(default[ok] / chosen[ok])}
 
     def stops(self) -> list[Stop]:
         out = []
@@ -81,6 +99,12 @@ class DesignGrid(DirectionGrid):
             out.append(Stop(label, d.q if p.covered(d) else None, target, d.B_target,
                             None if p.covered(d) else (d.reason or f"best S {d.similarity:.3f}")))
         return out
+
+
+def _median(values) -> float | None:
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    return round(float(np.median(v)), 6) if len(v) else None
 
 
 def _designer(setup):
@@ -100,7 +124,7 @@ def _candidates(designer, job):
 
 def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, methods=("axis",),
                designer: FieldDesigner | None = None, progress=None, workers: int | None = 1,
-               primary: str = "auto") -> DesignGrid:
+               primary: str = "auto", objective: str = "default", sample_size_m: float | None = None) -> DesignGrid:
     """Design every field of a grid of directions, B = field_T n(alpha_y, alpha_z) (sensor frame, the field itself the
     target), visited as a meander.
 
@@ -122,6 +146,11 @@ def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, m
         Local processes for the candidates (None: all cores); the result is the same for any count.
     primary : str
         The method whose designs the grid's plan uses.
+    objective : {"default", "uniform"}
+        How each target's design is chosen among its candidates: clearance and travel, or the least spread over
+        the sample (``twin.design.uniform``).
+    sample_size_m : float, optional
+        The sample's edge: each point's spread (and the default choice's) is reported over it.
 
     Returns
     -------
@@ -135,20 +164,43 @@ def run_design(twin, field_T: float, alpha_y: np.ndarray, alpha_z: np.ndarray, m
         if m not in ORDER:
             raise ValueError(f"a design grid runs the methods {', '.join(ORDER)}, not {m!r}")
     check_grid_size(len(alpha_y) * len(alpha_z), "alpha_y x alpha_z grid")  # before any work on it
+    if objective == "uniform" and sample_size_m is None:
+        raise ValueError("the uniform objective needs a sample size")
     order = meander(alpha_y, alpha_z)
     targets = [field_T * direction(float(alpha_y[iy]), float(alpha_z[iz])) for iy, iz in order]
     found = map_ordered(twin.setup, _designer, _candidates, [(designer.validate_target(B), tuple(methods))
                                                              for B in targets], workers, designer, progress)
-    grid = DesignGrid(alpha_y, alpha_z, field_T)
+    grid = DesignGrid(alpha_y, alpha_z, field_T, objective=objective, sample_size_m=sample_size_m)
+    _choose_all(grid, designer, order, found, methods, primary)
+    return grid
+
+
+def _choose_all(grid: DesignGrid, designer, order, found, methods, primary: str) -> None:
+    """Each target's choices in the order visited (each from the last covered one), into ``grid.points``."""
     q_prev = None
     for (iy, iz), cands in zip(order, found):
         designs = {m: choose(cands[m], q_prev) for m in methods}
         auto = choose(cands["auto"], q_prev)
-        point = DesignPoint(float(alpha_y[iy]), float(alpha_z[iz]), designs, auto, primary)
+        point = DesignPoint(float(grid.alpha_y[iy]), float(grid.alpha_z[iz]), designs, auto, primary)
+        if grid.sample_size_m is not None:
+            pool = Candidates(primary, cands[primary].B_target, [d for c in cands.values() for d in c.designs])
+            _with_spread(designer.twin, point, pool, grid.objective, grid.sample_size_m, q_prev)
         if point.covered(point.chosen):
             q_prev = point.chosen.q
         grid.points.append(point)
-    return grid
+
+
+def _with_spread(twin, point: DesignPoint, cands, objective: str, size_m: float, q_prev) -> None:
+    """The point's spread over the sample, and its default choice's; under ``uniform`` its chosen design becomes
+    the most uniform of ``cands`` (every method's candidates that were run)."""
+    point.default_spread_T = float(design_spreads(twin, [point.chosen], size_m)[0])
+    point.spread_T = point.default_spread_T
+    if objective == "uniform" and cands.designs:
+        best, point.spread_T = most_uniform(twin, cands, size_m, q_prev)
+        if point.primary == "auto":
+            point.auto = best
+        else:
+            point.designs[point.primary] = best
 
 
 DESIGN_HEADER = ["alpha_y_deg", "alpha_z_deg", "method", "ok", "similarity", "angle_error_deg", "amplitude_error_mT",
@@ -159,11 +211,13 @@ DESIGN_HEADER = ["alpha_y_deg", "alpha_z_deg", "method", "ok", "similarity", "an
 def design_table(grid: DesignGrid) -> tuple[list[str], list[list]]:
     """One row per target of the auto choice, for people (deg, mm, mT); joints in rad."""
     rows = []
+    spread = grid.sample_size_m is not None
     for p in grid.points:
         d = p.chosen
         q = d.q if d.ok else np.full(6, np.nan)
         rows.append([round(np.degrees(p.alpha_y), 6), round(np.degrees(p.alpha_z), 6), d.method, int(d.ok),
                      round(d.similarity, 6), round(np.degrees(d.angle_error_rad), 6),
                      round(d.amplitude_error_T * 1e3, 6), round(d.clearance_m * 1e3, 3), *np.round(q, 8),
-                     *np.round(d.B_target * 1e3, 6), *np.round(d.B_achieved * 1e3, 6), d.reason or ""])
-    return DESIGN_HEADER, rows
+                     *np.round(d.B_target * 1e3, 6), *np.round(d.B_achieved * 1e3, 6), d.reason or ""]
+                    + ([round(p.spread_T * 1e3, 6), round(p.default_spread_T * 1e3, 6)] if spread else []))
+    return DESIGN_HEADER + (["spread_mT", "default_spread_mT"] if spread else []), rows
