@@ -79,6 +79,18 @@ class SimHall(HallSensor):
         return HallReading(samples.mean(0), samples.std(0), n, self.model.saturated(samples))
 
 
+class ArmsSimHall(SimHall):
+    """``SimHall`` for several arms: the sum of every arm's magnet at the sensor (``twin.model.arms.Arms``) for the
+    arms' current joints (their true ones when the links know them), through the same Hall model."""
+
+    def __init__(self, arms, robots, model: HallModel = HallModel(), seed: int = 0):
+        super().__init__(arms.twins[0], robots[0], model, seed)
+        self.arms, self.robots = arms, list(robots)
+
+    def true_field(self) -> np.ndarray:
+        return self.arms.field_sensor([getattr(r, "true_joints", r.joints)() for r in self.robots])
+
+
 # --- serial -------------------------------------------------------------------------------------------------
 
 _VALUE = re.compile(r"Value\s+([XYZ])\s+is:\s*([-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)\s*mT", re.I)

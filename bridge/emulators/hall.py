@@ -31,8 +31,10 @@ def check_link_path(link: str | Path) -> None:
 
 class HallEmulator:
     def __init__(self, twin, joints_source, rate_hz: float = 200.0, model: HallModel = HallModel(),
-                 seed: int = 0, link: str | None = None):
+                 seed: int = 0, link: str | None = None, field_of=None):
         self.twin, self.joints_source, self.rate_hz, self.model = twin, joints_source, rate_hz, model
+        # B at the sensor (T, sensor frame) for what ``joints_source`` gives: one arm's twin, or every arm's sum
+        self.field_of = field_of or (lambda q: twin.state(q).B_sensor)
         self.rng = np.random.default_rng(seed)
         self.link = link
         self._stop = threading.Event()
@@ -63,7 +65,7 @@ class HallEmulator:
                 time.sleep(0.1)
                 continue
             if last_q is None or np.any(q != last_q):
-                B, last_q = self.twin.state(q).B_sensor, q
+                B, last_q = self.field_of(q), q
             sample = self.model.samples(B, 1, self.rng)[0]
             t_ms = int((time.monotonic() - self._t0) * 1e3)
             try:

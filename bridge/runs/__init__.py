@@ -1,6 +1,7 @@
 """What the tool does on an arm, each with its crash-safe log.
 
 * ``run``: ``execute_plan``, a plan run waypoint by waypoint with the Hall sensor read at rest at each stop;
+* ``arms_run``: ``execute_arms_plan``, a plan for several arms, one arm moving at a time, a fault on any stopping all;
 * ``log``: ``RunLog``, the append-only, fsynced JSON Lines log and what reads it back (resume, summary, CSV);
 * ``teach``: ``TeachSession``, hand-guided teaching with the twin following the arm;
 * ``touch``: ``Toucher``, a scene's features touched with the tool tip for its registration.

@@ -24,6 +24,7 @@ def add_commands(sub) -> None:
     p.add_argument("--state-port", type=PORT, default=40011, help="read-only joint state for the Hall emulator")
     p.add_argument("--rosbridge-port", type=PORT, default=9090, help="rosbridge for pyniryo2 (0: none)")
     p.add_argument("--time-scale", type=number(0, 100), default=1.0, help="1 = real time, 0 = as fast as possible")
+    p.add_argument("--arm", metavar="NAME", help="which arm of a setup of several ([[arm]]) this is (default: the first)")
     p.add_argument("--fault-injection", action="store_true",
                    help="answer the test commands EMULATOR_STALL and EMULATOR_RAISE_COLLISION (off: refused, so "
                         "no client can spoil the arm for the others)")
@@ -31,15 +32,16 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_emulate_ned2)
     p = emulate.add_parser("hall", help="a virtual 2GO kit on a pseudo-terminal")
     add_setup_options(p)
-    p.add_argument("--robot-state", default="127.0.0.1:40011", metavar="HOST:PORT",
-                   help="the Ned2 emulator's state port, for the arm's pose")
+    p.add_argument("--robot-state", action="append", metavar="HOST:PORT",
+                   help="the Ned2 emulator's state port, for the arm's pose (default 127.0.0.1:40011); once per arm "
+                        "of a setup of several, in its order: the field is then every magnet's")
     p.add_argument("--link", metavar="PATH", help="also make PATH a symbolic link to the device")
     p.set_defaults(func=cmd_emulate_hall)
 
     p = sub.add_parser("run", help="run a plan on the sim, an emulated or the real arm")
     add_setup_options(p)
     p.add_argument("plan", metavar="PLAN.json", help="a plan from magtwin plan, design or calibrate plan")
-    add_robot_options(p, hall=True)
+    add_robot_options(p, hall=True, per_arm=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder: run.jsonl (append-only) and summary")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR (made for this plan)")
     p.add_argument("--speed", type=number(0, 0.5, open_lo=True), default=0.3,
@@ -84,15 +86,16 @@ def _jobs():
 def cmd_emulate_ned2(args) -> int:
     return emit(args, _jobs().emulate_ned2(setup_from_args(args), port=args.port, state_port=args.state_port,
                                            rosbridge_port=args.rosbridge_port, time_scale=args.time_scale,
-                                           rerun=args.rerun, fault_injection=args.fault_injection))
+                                           rerun=args.rerun, fault_injection=args.fault_injection, arm=args.arm))
 
 
 def cmd_emulate_hall(args) -> int:
-    return emit(args, _jobs().emulate_hall(setup_from_args(args), robot_state=args.robot_state, link=args.link))
+    return emit(args, _jobs().emulate_hall(setup_from_args(args), robot_state=args.robot_state or ["127.0.0.1:40011"],
+                                           link=args.link))
 
 
 def cmd_run(args) -> int:
-    return emit(args, _jobs().run(setup_options(args), args.plan, robot=args.robot, client=args.client,
+    return emit(args, _jobs().run(setup_options(args), args.plan, robot=args.robot or ["sim"], client=args.client,
                                   hall=args.hall, out=args.out, resume=args.resume, speed=args.speed, rerun=args.rerun,
                                   refine=args.refine, motion=args.motion))
 

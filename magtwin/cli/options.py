@@ -117,12 +117,19 @@ def setup_from_args(args: argparse.Namespace):
     return setup_from_options(setup_options(args))
 
 
-def add_robot_options(p: argparse.ArgumentParser, default: str = "sim", *, hall: bool = False) -> None:
+def add_robot_options(p: argparse.ArgumentParser, default: str = "sim", *, hall: bool = False,
+                      per_arm: bool = False) -> None:
     """``--robot`` and ``--client`` (and with ``hall``, ``--hall``): declared here once for every command that
-    drives an arm, the clients' names from ``bridge.links.clients``."""
+    drives an arm, the clients' names from ``bridge.links.clients``; with ``per_arm``, ``--robot`` once per arm of
+    a plan for several (a list, None when not given)."""
     from bridge.links.clients import CLIENTS, DEFAULT_CLIENT, ROBOTS_HELP
 
-    p.add_argument("--robot", default=default, help=f"{ROBOTS_HELP} (default {default})")
+    if per_arm:
+        p.add_argument("--robot", action="append", metavar="ROBOT",
+                       help=f"{ROBOTS_HELP} (default {default}); once per arm, in the setup's order, for a plan of "
+                            f"several arms ({default} alone simulates every arm)")
+    else:
+        p.add_argument("--robot", default=default, help=f"{ROBOTS_HELP} (default {default})")
     p.add_argument("--client", choices=CLIENTS, default=DEFAULT_CLIENT,
                    help=f"Niryo client library (default {DEFAULT_CLIENT})")
     if hall:

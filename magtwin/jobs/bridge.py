@@ -19,9 +19,11 @@ from magtwin.jobs import JobResult
 from twin.core.errors import ConfigError, MagtwinError
 from twin.core.io import OutputFolder, check_replaceable, write_csv
 from twin.core.progress import Progress
+from twin.model.arms import Arms
 from twin.model.recording import Recorder
 from twin.model.twin import Twin
 from twin.model.web_viewer import is_web_target, parse_web_target
+from twin.planning.arms_plans import ArmsPlan, is_arms_plan
 from twin.planning.plans import Plan
 
 
@@ -44,10 +46,12 @@ def wait_for_stop(message: str) -> int:
 
 
 def emulate_ned2(setup, *, port=40001, state_port=40011, rosbridge_port=9090, time_scale=1.0,
-                 rerun=None, fault_injection=False) -> JobResult:
+                 rerun=None, fault_injection=False, arm=None) -> JobResult:
     """A virtual Ned2 on loopback (pyniryo TCP, rosbridge for pyniryo2, a joint-state port), until Ctrl-C;
     ``rerun``: the emulated arm recorded live (``--rerun web`` serves it to browsers); ``fault_injection``: the
-    test commands that stall a move or raise a collision are answered (off: refused)."""
+    test commands that stall a move or raise a collision are answered (off: refused); ``arm``: which arm of a
+    setup of several it is (by name; default the first)."""
+    setup = arm_setup(setup, arm)
     if not (np.isfinite(time_scale) and 0 <= time_scale <= 100):
         raise ConfigError(f"--time-scale must be between 0 (as fast as possible) and 100, got {time_scale:g}")
     _check_ports_free({"--port": port, "--state-port": state_port, "--rosbridge-port": rosbridge_port})
@@ -110,15 +114,37 @@ def _check_ports_free(ports: dict) -> None:
                                   + (" (0 for none)" if option == "--rosbridge-port" else "")) from None
 
 
+def arm_setup(setup, arm: str | None):
+    """The one-arm setup of arm ``arm`` (by name) of a setup of several; the setup itself for one arm."""
+    if arm is None:
+        return setup.arm_setups()[0]
+    if arm not in setup.arm_names or not setup.arms:
+        raise ConfigError(f"--arm {arm!r}: the setup's arms are {', '.join(setup.arm_names)}")
+    return setup.arm_setups()[setup.arm_names.index(arm)]
+
+
 def emulate_hall(setup, *, robot_state="127.0.0.1:40011", link=None) -> JobResult:
-    """A virtual 2GO kit on a pseudo-terminal, streaming the twin's field for the emulated arm, until Ctrl-C."""
-    host, port = host_port(robot_state, 40011)
+    """A virtual 2GO kit on a pseudo-terminal, streaming the twin's field for the emulated arm, until Ctrl-C;
+    ``robot_state`` one state port (HOST:PORT) per arm of the setup, in its order (a list, or one string), the
+    field then the sum of every arm's magnet."""
+    states = [robot_state] if isinstance(robot_state, str) else list(robot_state)
+    ports = [host_port(s, 40011) for s in states]
     if link:
         check_link_path(link)
-    emu = HallEmulator(Twin(setup), lambda: read_state(host, port)["joints"], link=link).start()
+    if len(ports) != len(setup.arm_names):
+        raise ConfigError(f"--robot-state: one per arm of the setup ({', '.join(setup.arm_names)}), got {len(ports)}")
+    if len(ports) == 1:
+        twin, field_of = Twin(setup.arm_setups()[0]), None
+    else:
+        arms = Arms(setup)
+        twin, field_of = arms.twins[0], arms.field_sensor
+    source = (lambda: read_state(*ports[0])["joints"]) if len(ports) == 1 else \
+        (lambda: [read_state(h, p)["joints"] for h, p in ports])
+    emu = HallEmulator(twin, source, link=link, field_of=field_of).start()
     try:
         wait_for_stop(f"Hall emulator: 2GO kit on {emu.device}" + (f" ({link})" if link else "")
-                      + f", field for the arm at {host}:{port} (Ctrl-C to stop)")
+                      + f", field for the arm{'s' if len(ports) > 1 else ''} at "
+                      + ", ".join(f"{h}:{p}" for h, p in ports) + " (Ctrl-C to stop)")
     finally:
         emu.stop()
     return JobResult({"stopped": True}, "Hall emulator stopped")
@@ -129,6 +155,12 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
     """A plan on the sim, an emulated or the real arm; exit status 3 when it stopped safely before the end.
     ``refine``: each waypoint with a field target finished in closed loop from the Hall reading; ``motion``:
     "smooth" for one time-optimal motion per segment where the arm executes trajectories."""
+    robots = [robot] if isinstance(robot, str) else list(robot or ["sim"])
+    if is_arms_plan(plan_file):
+        return _run_arms(setup, plan_file, robots, client=client, hall=hall, out=out, resume=resume, speed=speed)
+    if len(robots) != 1:
+        raise ConfigError(f"this plan moves one arm: give one --robot, got {len(robots)}")
+    robot = robots[0]
     plan = Plan.load(plan_file)
     twin = Twin(plan_setup(setup, plan))
     gate = SafetyGate(twin)
@@ -162,6 +194,42 @@ def run(setup, plan_file, *, robot="sim", client="pyniryo", hall="sim", out, res
               f"log {result.log} (continue with --resume)", file=sys.stderr)
         return JobResult(summary, f"{result.completed} of {result.total} waypoints done", exit_code=3, notes=notes)
     return JobResult(summary, f"{result.completed} of {result.total} waypoints done; log {result.log}", notes=notes)
+
+
+def _run_arms(setup, plan_file, robots, *, client, hall, out, resume, speed) -> JobResult:
+    """``run`` of a plan for several arms (``bridge.runs.arms_run``): one --robot per arm in the setup's order
+    ("sim" alone: every arm simulated), the Hall sensor reading the sum of the magnets."""
+    from bridge.hall import ArmsSimHall
+    from bridge.runs.arms_run import check_arms_plan, execute_arms_plan
+
+    plan = ArmsPlan.load(plan_file)
+    arms = Arms(plan_setup(setup, plan))
+    if robots == ["sim"]:
+        robots = ["sim"] * len(arms)
+    if len(robots) != len(arms):
+        raise ConfigError(f"the plan moves {len(arms)} arms ({', '.join(arms.names)}): give one --robot per arm, in "
+                          f"that order, got {len(robots)}")
+    check_arms_plan(plan, arms, speed)  # refused before anything connects or moves
+    links = []
+    try:
+        for spec, twin in zip(robots, arms.twins):
+            links.append(connect_robot(spec, client, twin.setup))
+        sensor = ArmsSimHall(arms, links) if hall == "sim" else connect_hall(hall, arms.twins[0], links[0])
+        bar = Progress("run: waypoints", plan.n_targets)
+        result = execute_arms_plan(plan, arms, links, sensor, out, resume=resume, speed=speed,
+                                   on_waypoint=lambda record, total: bar(record["index"], total - 1))
+        bar.done(f"{result.completed} of {result.total}")
+    finally:
+        for link in links:
+            link.close()
+    summary = {"completed": result.completed, "total": result.total, "log": str(result.log),
+               "stopped": result.stopped, "arms": list(arms.names)}
+    if result.stopped:
+        print(f"magtwin run: stopped every arm safely after {result.completed} of {result.total} waypoints: "
+              f"{result.stopped}; log {result.log} (continue with --resume)", file=sys.stderr)
+        return JobResult(summary, f"{result.completed} of {result.total} waypoints done", exit_code=3)
+    return JobResult(summary, f"{result.completed} of {result.total} waypoints done by {len(arms)} arms; log "
+                              f"{result.log}")
 
 
 LENIENT_CHECK = ("no calibration in use: each waypoint's Hall reading was only checked within 1 mT + 20 % of |B| "

@@ -31,6 +31,7 @@ from twin.model.assembly import assembled_spec
 from twin.model.recording import Recorder
 from twin.model.scenes import import_scene
 from twin.model.twin import Twin
+from twin.planning.arms_sequence import plan_arms_sequence
 from twin.planning.planners import PLANNERS
 from twin.planning.plans import is_plan_file
 from twin.planning.sequence import plan_sequence
@@ -500,11 +501,14 @@ def _two_arm_design(setup, field_T, ay, az, objective, sample_size_m, gradient, 
     with _bar("design: targets", len(ay) * len(az), progress) as bar:
         grid = run_two_arm_design(arms, field_T, ay, az, objective="uniform" if objective == "default" else objective,
                                   sample_size_m=sample_size_m, goal=goal, progress=bar)
-    summary = {**grid.summary(), "scene": str(setup.scene), "arm_names": list(arms.names),
-               "plan": "not written: plans for two arms are not built yet (docs/two_arms.md section 6)"}
+    summary = {**grid.summary(), "scene": str(setup.scene), "arm_names": list(arms.names)}
     if out:
         with OutputFolder(out, "design") as tmp:
             write_csv(tmp / "design.csv", *two_arm_table(grid))
+            with _bar("design: motions", len(grid.points), progress) as bar:
+                plan = plan_arms_sequence(arms, grid.stops(), progress=bar)
+            plan.save(tmp / "plan.json")
+            summary["plan_waypoints"] = plan.n_targets
             write_json(tmp / "summary.json", summary)
     ratio = summary["spread_ratio_median"]
     return JobResult(summary, f"{setup.scene}, two arms ({objective}): {100 * summary['coverage_targets']:.0f} % of "

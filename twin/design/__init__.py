@@ -4,7 +4,9 @@ beyond). One method per module, under the contract of ``base``:
 * ``axis``: the axis-aligned pose;
 * ``replace``: the paper's replacement algorithm (displace, dipole inverse, exact refinement, restore |B|);
 * ``field_ik``: every free pose through the exact placements and the complete IK;
-* ``auto``: the first of axis, field-ik, replace within tolerance.
+* ``auto``: the first of axis, field-ik, replace within tolerance;
+* ``uniform``: the homogeneity objective, the candidate with the least spread over the sample;
+* ``two_arms``: designs for two arms, uniform or with a chosen gradient.
 
 ``FieldDesigner`` (``designer``) runs them for a twin. The wing imports the wings below it, up to
 ``twin.planning``; its names load on first use (``twin.core.lazy``).

@@ -15,7 +15,7 @@ from twin.bench.setup import Setup
 from twin.core.errors import ConfigError
 from twin.core.lazy import lazy_module
 from twin.field.forces import HoldingLoad, force_torque, holding_load
-from twin.field.quality import MagnetPoses
+from twin.field.quality import MagnetPoses, sensor_field
 from twin.field.sources import FieldModel
 
 mujoco = lazy_module("mujoco")
@@ -148,6 +148,16 @@ class Arms:
         return MagnetPoses.of([t.field for t in self.twins], [p[2] for p in poses], [p[3] for p in poses],
                               self.twins[0].field.background_T)
 
+    def field_sensor(self, q_arms) -> np.ndarray:
+        """B at the sensor (T, sensor frame, the background included) for one configuration per arm: the sum of
+        every magnet's field, the calibrated twin's prediction before the Hall chip's gains."""
+        poses = self.magnet_poses([np.asarray(q, float)[None] for q in q_arms])
+        return sensor_field(poses, self.sensor_pos, self.sensor_rot, self.field_model)[0]
+
+    def hall_reading(self, q_arms) -> np.ndarray:
+        """What the calibrated Hall chip reads for one configuration per arm (``Twin.hall_reading`` of the sum)."""
+        return self.twins[0].hall_reading(self.field_sensor(q_arms))
+
     def loads(self, q_arms) -> list[HoldingLoad]:
         """What the other magnets ask of each arm at ``q_arms`` (one (6,) per arm): the force and torque on its
         magnet (``twin.field.forces``) against its payload reserve."""
@@ -162,3 +172,44 @@ class Arms:
                     F, T = F + f, T + t
             out.append(holding_load(self.names[i], twin.setup.tool, F, T, pose[i][0], twin.wrist_position(q)))
         return out
+
+
+class ArmChecker:
+    """Collision checks of one arm's configurations with every other arm held still: the arm's own checker
+    (scene and itself, at the margin) and the model of all arms (``ArmsModel``): what planning one arm with the
+    others as obstacles asks (the ``CollisionChecker`` calls a planner makes: ``is_free``, ``check``).
+
+    Parameters
+    ----------
+    arms : Arms
+        The bench.
+    index : int
+        The arm that moves.
+    q_arms : sequence of ndarray
+        Every arm's configuration (the moving arm's entry is ignored).
+    """
+
+    def __init__(self, arms: "Arms", index: int, q_arms):
+        from twin.model.collision import CollisionChecker
+
+        self.arms, self.index = arms, index
+        self.own = CollisionChecker(arms.twins[index].assembly)
+        self.assembly = self.own.assembly
+        self.q_arms = [np.asarray(q, float).copy() for q in q_arms]
+
+    def _all(self, q) -> list[np.ndarray]:
+        out = list(self.q_arms)
+        out[self.index] = np.asarray(q, float)
+        return out
+
+    def is_free(self, q) -> bool:
+        return self.own.is_free(q) and self.arms.between.clear(self._all(q))
+
+    def check(self, q):
+        from twin.model.collision import CollisionReport, Contact
+
+        report = self.own.check(q)
+        between = [Contact(c.geom1, c.geom2, c.arm1, c.arm2, c.distance_m, False, f"arm {c.arm2}")
+                   for c in self.arms.between.contacts(self._all(q))]
+        contacts = sorted([*report.contacts, *between], key=lambda c: c.distance_m)
+        return CollisionReport(free=not contacts, contacts=contacts)

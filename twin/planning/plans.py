@@ -258,7 +258,7 @@ class Plan:
         try:
             f = _PlanFile.model_validate(data)
         except ValidationError as err:
-            raise PlanError(f"{where}: {_describe(err)}") from None
+            raise PlanError(f"{where}: {describe_validation_error(err)}") from None
         digest = content_digest(data)
         if digest != f.content_sha256:
             raise PlanError(f"{where}: its content does not match its content_sha256 (the file was edited after "
@@ -277,7 +277,7 @@ class Plan:
         path = Path(path)
         text = read_text(path, "plan file", max_bytes=MAX_FILE_BYTES, error=PlanError)
         try:
-            data = json.loads(text, parse_constant=_refuse_constant)
+            data = json.loads(text, parse_constant=refuse_constant)
         except json.JSONDecodeError as err:
             raise PlanError(f"plan file {path} is not valid JSON ({err})") from None
         except ValueError as err:
@@ -300,11 +300,11 @@ def is_plan_file(path: Path | str) -> bool:
     return isinstance(data, dict) and data.get("format") == FORMAT
 
 
-def _refuse_constant(name: str):
+def refuse_constant(name: str):
     raise ValueError(f"{name} is not a number a plan may hold")
 
 
-def _describe(err: ValidationError) -> str:
+def describe_validation_error(err: ValidationError) -> str:
     first = err.errors()[0]
     where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in first["loc"]).lstrip(".")
     got = first.get("input")

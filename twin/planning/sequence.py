@@ -47,7 +47,7 @@ def stops_from_scan(scan) -> list[Stop]:
     return stops
 
 
-def _validated_path(checker, twin, q_from, q_to, planner: str, timeout_s: float):
+def validated_path(checker, twin, q_from, q_to, planner: str, timeout_s: float):
     """(the path densified to PLAN_STEP_RAD via-points, None) when it passes the safety gate's own samples (its
     via-points densified at DENSE_STEP_RAD: a planner samples each of its segments elsewhere, and a path that
     grazes the margin between its samples fails there); else RRTConnect's path; else (None, why)."""
@@ -125,7 +125,7 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
         if stop.q is None:
             plan.skipped.append({"label": stop.label, "reason": stop.reason})
             continue
-        path, reason = _validated_path(checker, twin, q_prev, stop.q, planner, timeout_s)
+        path, reason = validated_path(checker, twin, q_prev, stop.q, planner, timeout_s)
         if path is None:
             plan.skipped.append({"label": stop.label, "reason": f"motion: {reason}"})
             continue

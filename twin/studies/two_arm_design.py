@@ -63,6 +63,22 @@ class TwoArmGrid(DirectionGrid):
         return out
 
 
+    def stops(self) -> list:
+        """Each target as a stop of every arm (``twin.planning.arms_sequence.ArmsStop``), in the order visited."""
+        from twin.planning.arms_sequence import ArmsStop
+
+        out = []
+        for p in self.points:
+            d = p.design
+            label = f"ay={np.degrees(p.alpha_y):g} az={np.degrees(p.alpha_z):g}"
+            target = {"alpha_y_deg": float(np.degrees(p.alpha_y)), "alpha_z_deg": float(np.degrees(p.alpha_z)),
+                      "method": d.method, "B_target_mT": (d.B_target * 1e3).round(6).tolist(),
+                      "spread_mT": round(d.spread_T * 1e3, 6)}
+            covered = p.covered
+            out.append(ArmsStop(label, d.q if covered else None, target, d.B_target,
+                                None if covered else (d.reason or "not within tolerance")))
+        return out
+
     def _solid_angle_fraction(self, hit) -> float:
         """The fraction of the grid's solid angle (``twin.field.targets.solid_angles``, docs/field.md section 9)
         whose targets ``hit`` (in the order visited)."""
@@ -97,7 +113,7 @@ def run_two_arm_design(arms, field_T: float, alpha_y, alpha_z, *, objective: str
     goal : GradientGoal, optional
         The gradient of ``objective="gradient"``.
     progress : callable, optional
-        Told of each target.
+        ``progress(done, total)`` after each target.
     """
     check_grid_size(len(alpha_y) * len(alpha_z), "alpha_y x alpha_z grid")
     designer = TwoArmDesigner(arms, sample_size_m)
@@ -111,7 +127,7 @@ def run_two_arm_design(arms, field_T: float, alpha_y, alpha_z, *, objective: str
             alone = most_uniform(single.twin, single.candidates("auto", B), sample_size_m)[1]
         grid.points.append(TwoArmPoint(float(alpha_y[iy]), float(alpha_z[iz]), design, alone))
         if progress is not None:
-            progress()
+            progress(len(grid.points), len(alpha_y) * len(alpha_z))
     return grid
 
 
