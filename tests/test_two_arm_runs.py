@@ -193,3 +193,31 @@ def test_two_emulated_ned2_run_the_plan_and_never_come_within_the_margin(arms, p
     recs = [r for r in read_records(tmp_path / "run" / LOG_NAME) if r["type"] == "waypoint"]
     for r in recs:  # the emulated Hall sees both magnets: measured against the sum within noise and sag
         assert np.linalg.norm(np.array(r["B_meas_mT"]) - np.array(r["B_expected_mT"])) < 0.5
+
+
+def test_vector_magnet_of_two_arms_sets_a_uniform_field_and_a_gradient(tmp_path):
+    import magtwin
+    from twin.design.two_arms import along
+
+    with magtwin.VectorMagnet(robots=["sim", "sim"], setup=str(TWO_ARMS), log_dir=tmp_path / "s") as vm:
+        r = vm.set_field([10e-3, 0.0, 0.0])
+        assert np.linalg.norm(r.B_predicted_T - r.B_target_T) < 0.05e-3
+        assert r.spread.spread_T[0] < 0.02e-3  # one magnet alone: about 0.24 mT over the 1 mm sample
+        assert np.linalg.norm(r.B_measured_T - r.B_predicted_T) < 0.3e-3  # Hall noise, LSB and the emulated gains
+        g = vm.set_field([5e-3, 0.0, 0.0], gradient_T_per_m=1.0, gradient_direction=[1, 0, 0])
+        assert along(g.B_predicted_T[None], g.gradient_T_per_m[None], np.array([1.0, 0, 0]))[0] == pytest.approx(1.0,
+                                                                                                               rel=0.1)
+        assert all(load.ok for load in g.loads)
+    kinds = [r["type"] for r in read_records(tmp_path / "s" / LOG_NAME)]
+    assert kinds[0] == "start" and kinds.count("field_request") == 2 and kinds[-1] == "close"
+    with pytest.raises(MagtwinError, match="closed"):
+        vm.set_field([10e-3, 0.0, 0.0])
+
+
+def test_vector_magnet_of_two_arms_needs_one_robot_per_arm(tmp_path):
+    import magtwin
+
+    with pytest.raises(MagtwinError, match="one per arm of the setup"):
+        magtwin.VectorMagnet(robots=["sim"], setup=str(TWO_ARMS), log_dir=tmp_path / "s")
+    with pytest.raises(MagtwinError, match="needs setup= a setup of several arms"):
+        magtwin.VectorMagnet(robots=["sim", "sim"], log_dir=tmp_path / "t")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.motion import send
+from bridge.motion import correct_sag, send
 from bridge.runs.log import LOG_NAME, RunLog, RunLogError, check_new_log, check_resumable, completed_waypoints
 from bridge.runs.run import STOPPING, RunResult, RunStopped, Tolerances, failed_check
 from bridge.safety import SafetyGate
@@ -79,7 +79,7 @@ def execute_arms_plan(plan: ArmsPlan, arms, robots, hall, run_dir: Path | str, *
                     "robots": [r.name for r in robots], "completed": sorted(done)})
         _check_at(arms, robots, plan.waypoints[max(done) if done else 0], tolerances, "the run's start")
         for w in plan.waypoints[len(done) + 1:]:
-            _run_waypoint(arms, robots, hall, w, speed, tolerances, log, on_waypoint, len(plan.waypoints))
+            run_arms_waypoint(arms, robots, hall, w, speed, tolerances, log, on_waypoint, len(plan.waypoints))
             done.add(w.index)
         log.append({"type": "done", "completed": len(done)})
     except BaseException as err:  # every arm is stopped whatever went wrong, the tool's own bugs included
@@ -113,7 +113,9 @@ def _check_at(arms, robots, w, tol: Tolerances, where: str) -> list[np.ndarray]:
     return q
 
 
-def _run_waypoint(arms, robots, hall, w, speed, tol: Tolerances, log, on_waypoint, total: int) -> None:
+def run_arms_waypoint(arms, robots, hall, w, speed, tol: Tolerances, log, on_waypoint=None, total: int = 0) -> dict:
+    """Waypoint ``w``'s moves, each through its arm's gate with the others where the move was validated for, then
+    every arm and the Hall sensor read at rest: the log record (RunStopped when a check failed)."""
     for m in w.moves:
         where = f"arm {arms.names[m.arm]} on the way to waypoint {w.index} ({w.label})"
         q_now = [r.joints() for r in robots]
@@ -125,6 +127,8 @@ def _run_waypoint(arms, robots, hall, w, speed, tol: Tolerances, log, on_waypoin
         via = move_gate(arms, m, held).check(q_now[m.arm], m.q[1:], speed, where=where)
         send(robots[m.arm], via, speed, where=where)
         robots[m.arm].settle(tol.settle_s)
+    if tol.sag_correction:
+        _correct_sags(arms, robots, w, speed, tol, log)
     record = _stop_record(arms, robots, hall, w, tol)
     if on_waypoint:
         on_waypoint(record, total)
@@ -132,6 +136,15 @@ def _run_waypoint(arms, robots, hall, w, speed, tol: Tolerances, log, on_waypoin
         log.append({"type": "waypoint_failed", "reason": record["failure"], **record})
         raise RunStopped(record["failure"])
     log.append({"type": "waypoint", **record})
+    return record
+
+
+def _correct_sags(arms, robots, w, speed, tol: Tolerances, log) -> None:
+    """Each arm commanded again by what its servos fell short of its waypoint under the tool (``correct_sag``:
+    its own magnet's field at the sensor the goal), through its gate with the other arms where they are."""
+    for i, (twin, robot) in enumerate(zip(arms.twins, robots)):
+        gate = SafetyGate(twin, ArmChecker(arms, i, [r.joints() for r in robots]))
+        correct_sag(twin, robot, gate, w.q[i], twin.state(w.q[i]).B_sensor, speed, settle_s=tol.settle_s, log=log)
 
 
 def _held_by(w, move) -> list[np.ndarray]:

@@ -206,6 +206,17 @@ class VectorMagnet:
     ...     result = magnet.set_field([0.0, 3e-3, -4e-3])
     """
 
+    def __new__(cls, *args, robots=None, **kwargs):
+        """``VectorMagnet(robots=[...], setup=...)``: several arms as one vector magnet
+        (``magtwin.instrument.arms_magnet.ArmsVectorMagnet``); otherwise the one-arm instrument."""
+        if robots is None:
+            return super().__new__(cls)
+        from magtwin.instrument.arms_magnet import ArmsVectorMagnet
+
+        if args:
+            raise ConfigError("VectorMagnet(robots=[...]) takes its other arguments by name (setup=, hall=, ...)")
+        return ArmsVectorMagnet(robots, **kwargs)
+
     def __init__(self, robot="sim", scene: str | None = None, calibration=None, hall=None, *, client: str = "pyniryo",
                  setup=None, speed: float = 0.3, log_dir=None, method: str = "auto", prefer: str = "clearance",
                  motion: str = "smooth", sample_size_m: float | None = None):
