@@ -1,7 +1,8 @@
 """Calibration: the twin fitted to what the bench measures.
 
 Top-level modules: ``errors`` (the bench's error model shared by fits and budget), ``calfile`` (calibration files:
-write, load, apply), ``registration`` (a scene registered to the real table from touched points). Subpackages:
+write, load, apply), ``registration`` (a scene registered to the real table from touched points), ``arms`` (a further arm's base
+registered through the sensor the arms share, the others parked). Subpackages:
 ``nv`` (spin model, ODMR fit, NV axis, closed-loop finish, tracking), ``bench`` (the whole-bench and the
 sensor-only Hall fits, their trajectories), ``budget`` (the error budget's Monte Carlo and report).
 

@@ -246,8 +246,10 @@ class BenchModel:
         missing = {k: x for k, x in zip(keys, xs) if k not in self._fields}
         if missing:
             fields = solid_fields([self._geometry(x) for x in missing.values()])
-            while self._fields and len(self._fields) + len(missing) > max(4, 2 * len(missing)):
-                self._fields.pop(next(iter(self._fields)))  # the oldest trials first
+            needed = set(keys)
+            old = [k for k in self._fields if k not in needed]  # the oldest trials first, never one asked for now
+            while old and len(self._fields) + len(missing) > max(4, 2 * len(missing)):
+                self._fields.pop(old.pop(0))
             self._fields.update(zip(missing, fields))
         return [self._fields[k] for k in keys]
 

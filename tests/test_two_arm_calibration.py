@@ -1,0 +1,45 @@
+"""The second arm's base registered through the sensor the arms share, with the first arm parked: a bench whose
+second base stands 3.7 mm and 0.46 deg off its drawing, its readings from a twin of the true bench."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration.arms import register_arm, registered_base
+from calibration.bench.trajectory import calibration_trajectory
+from twin.bench.ned2 import HOME
+from twin.bench.setup import BasePose
+from twin.bench.setup_file import SetupOptions, build_setup
+from twin.model.arms import Arms
+
+TWO_ARMS = Path(__file__).resolve().parents[1] / "examples" / "two_arms_free.toml"
+
+
+def test_the_registration_inverts_a_known_transform():
+    """B = P P_b^-1 B_nom: an arm whose base is B sees the sensor at P_b = B_nom B^-1 P."""
+    nominal = BasePose.from_mm_deg([700, 0, 0, 0, 0, 180])
+    true = BasePose.from_mm_deg([705, 3, -2, 1, -2, 178])
+    p, R = np.array([0.35, 0.01, 0.15]), BasePose.from_mm_deg([0, 0, 0, 5, 10, 20]).rotation
+    seen = nominal.to_world(true.to_base(p)), nominal.rotation @ true.rotation.T @ R
+    got = registered_base((p, R), seen, nominal)
+    np.testing.assert_allclose(got.mm_deg, true.mm_deg, atol=1e-9)
+
+
+def test_the_second_base_is_fitted_with_the_first_arm_parked():
+    setup, _ = build_setup(SetupOptions(setup_file=str(TWO_ARMS)))
+    arms = Arms(setup)
+    true_b = BasePose.from_mm_deg([703.0, -2.0, 1.0, 0.1, 0.2, 180.4])
+    truth = Arms(replace(setup, arms=(setup.arms[0], replace(setup.arms[1], base=true_b))))
+    Q = np.array([s.q for s in calibration_trajectory(arms.twins[1]) if s.q is not None])
+    rng = np.random.default_rng(0)
+    readings = np.array([truth.field_sensor([HOME, q]) for q in Q]) + rng.normal(0, 20e-6, (len(Q), 3))
+    reg = register_arm(arms, 1, [HOME, None], Q, readings, (arms.sensor_pos, arms.sensor_rot), np.zeros(3))
+    assert np.linalg.norm(reg.base.position - true_b.position) < 0.3e-3
+    assert math.degrees(np.arccos((np.trace(reg.base.rotation @ true_b.rotation.T) - 1) / 2)) < 0.1
+    assert np.linalg.norm(reg.parked_field_T) > 0.5e-3  # the parked magnet is seen ...
+    assert reg.offset_mismatch_T < 0.05e-3  # ... and accounted for
+    assert reg.shift_m == pytest.approx(true_b.position - setup.arms[1].base.position, abs=0.3e-3)
