@@ -28,6 +28,8 @@ def rehearse(experiment_path=None, *, scene=None, out="rehearsal", rerun=None, b
     """``magtwin rehearse``: the experiment file's experiment (default the seed paper's) on the simulated bench."""
     exp = load_experiment(experiment_path, scene=scene, bench=bench)
     if exp.experiment.kind != "paper":
+        if exp.experiment.kind == "two-arms":
+            return _two_arms_experiment(exp, Path(out), rerun)
         return {"track": _track_experiment, "sweep": _sweep_experiment,
                 "session": _session_experiment}[exp.experiment.kind](exp, Path(out))
     s = rehearsal.rehearse(exp, out, recorder_target=rerun).summary()
@@ -81,6 +83,22 @@ def _track_experiment(exp, out: Path) -> JobResult:
                        t.odmr_s, t.odmr_noise_MHz * 1e6, tuple(f * 1e-3 for f in t.field_mT), exp.experiment.seed,
                        tuple(t.axis_deg), exp.robot.connection, exp.robot.client)
     return track(bench, out)
+
+
+def _two_arms_experiment(exp, out: Path, rerun=None) -> JobResult:
+    from magtwin.workflows.two_arms import rehearse_two_arms
+
+    s = rehearse_two_arms(exp, out, recorder_target=rerun)
+    c, o, g = s["calibration"], s["octant"], s["gradient"]
+    lines = [f"two-arm rehearsal in {s['seconds']:.0f} s -> {out / 'report.md'}",
+             f"  calibration: sensor {c['sensor_error_before_mm']} -> {c['sensor_error_mm']} mm, second base "
+             f"{c['base_b_error_before_mm']} -> {c['base_b_error_mm']} mm and {c['base_b_error_before_deg']} -> "
+             f"{c['base_b_error_deg']} deg",
+             f"  octant: {o['run_completed']} of {o['n_targets']} run; true spread {o['spread_mT_median']} mT against "
+             f"{o['single_arm_spread_mT_median']} mT for one arm (ratio {o['spread_ratio_median']})",
+             "  gradient: " + (f"{g['true_mT_per_mm']} mT/mm for {g['asked_mT_per_mm']} asked" if g.get("ok")
+                                else f"not reached ({g.get('reason')})")]
+    return JobResult(s, "\n".join(lines), out)
 
 
 def _session_experiment(exp, out: Path) -> JobResult:

@@ -23,7 +23,7 @@ class ExperimentSection(_Strict):
     seed: int = Field(7, ge=0, le=2**32 - 1)
     scene: str = "confocal"
     # paper: the seed paper's whole experiment; track, sweep, session: the experiments beyond it
-    kind: Literal["paper", "track", "sweep", "session"] = "paper"
+    kind: Literal["paper", "track", "sweep", "session", "two-arms"] = "paper"
 
 
 class ToolSection(_Strict):
@@ -116,6 +116,21 @@ class SessionSection(_Strict):
     file: str = ""  # a session .toml; empty: assets/sessions/confocal_5_sites.toml
 
 
+class TwoArmsSection(_Strict):
+    """``kind = "two-arms"``: two arms calibrated into one frame, then a uniform-field octant and a gradient case
+    against the single-arm baseline (docs/two_arms.md section 7)."""
+
+    setup: str = ""  # a setup file of two arms (beside the experiment file, or from the working folder)
+    field_mT: float = Field(10.0, gt=0, le=100)
+    step_deg: float = Field(45.0, ge=5, le=90)
+    sample_size_mm: float = Field(1.0, gt=0, le=20)
+    gradient_mT_per_mm: float = Field(1.0, ge=-20, le=20)
+    gradient_field_mT: float = Field(5.0, gt=0, le=100)
+    gradient_direction: list[float] = Field(default_factory=lambda: [1.0, 0.0, 0.0], min_length=3, max_length=3)
+    base_error_mm: list[float] = Field(default_factory=lambda: [3.0, -2.0, 1.0], min_length=3, max_length=3)
+    base_error_deg: list[float] = Field(default_factory=lambda: [0.1, 0.2, 0.4], min_length=3, max_length=3)
+
+
 class RobotSection(_Strict):
     connection: str = "sim"
     client: Literal[CLIENTS] = DEFAULT_CLIENT
@@ -150,6 +165,7 @@ class Experiment(_Strict):
     track: TrackSection = TrackSection()
     sweep: SweepSection = SweepSection()
     session: SessionSection = SessionSection()
+    two_arms: TwoArmsSection = TwoArmsSection()
 
 
 def load_experiment(path: Path | str | None = None, scene: str | None = None, bench: str | None = None) -> Experiment:
@@ -189,19 +205,22 @@ def load_experiment(path: Path | str | None = None, scene: str | None = None, be
         raise ConfigError(f"{path}: experiment.scene: {err}") from None
     tool = _beside(path, exp.tool.file, "tool.file")
     session = _beside(path, exp.session.file, "session.file")
-    return exp.model_copy(update={"tool": ToolSection(file=tool), "session": SessionSection(file=session)})
+    arms = exp.two_arms.model_copy(update={"setup": _beside(path, exp.two_arms.setup, "two_arms.setup")})
+    return exp.model_copy(update={"tool": ToolSection(file=tool), "session": SessionSection(file=session),
+                                  "two_arms": arms})
 
 
-KIND_TABLES = {"track": "track", "sweep": "sweep", "session": "session"}  # the table only its own kind reads
+KIND_TABLES = {"track": "track", "sweep": "sweep", "session": "session", "two-arms": "two_arms"}  # the table only its own kind reads
 
 
 def _check_kind_tables(path: Path, kind: str, data: dict) -> None:
     """ConfigError when the file has a table that only another kind of experiment reads (a [track] table in a
     session experiment would be silently ignored)."""
-    foreign = [t for k, t in KIND_TABLES.items() if k != kind and t in data]
+    foreign = [(k, t) for k, t in KIND_TABLES.items() if k != kind and t in data]
     if foreign:
-        raise ConfigError(f"{path}: experiment.kind = {kind!r}, but the file has a [{foreign[0]}] table, which only "
-                          f"kind = {foreign[0]!r} reads: remove it, or change the kind")
+        other, table = foreign[0]
+        raise ConfigError(f"{path}: experiment.kind = {kind!r}, but the file has a [{table}] table, which only "
+                          f"kind = {other!r} reads: remove it, or change the kind")
 
 
 def _beside(path: Path, name: str, key: str) -> str:

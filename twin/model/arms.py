@@ -48,6 +48,22 @@ class ArmContact:
     distance_m: float
 
 
+@dataclass(frozen=True)
+class _ViewAssembly:
+    joint_qpos: np.ndarray
+    magnet_site: int
+
+
+@dataclass(frozen=True)
+class ArmsView:
+    """What a recorder reads of a twin, for the model of all arms: its model, the joints' addresses, the sensor."""
+
+    model: object
+    assembly: _ViewAssembly
+    sensor_pos: np.ndarray
+    sensor_rot: np.ndarray
+
+
 class ArmsModel:
     """Every arm of a setup in one compiled model, for the distances between arms (not for the scene: each
     arm's own twin checks that). An arm-arm pair counts when closer than the setup's margin.
@@ -79,6 +95,14 @@ class ArmsModel:
             for g in range(m.ngeom):
                 if m.body_rootid[m.geom_bodyid[g]] == root:
                     self.geom_arm[g] = i
+
+    def view(self, arms: "Arms") -> "ArmsView":
+        """This model as a recorder draws a twin (``twin.model.recording.Recorder``): every arm's joints as one
+        configuration (6 per arm, in order), the first arm's magnet as the tool point."""
+        from twin.model.assembly import MAGNET_SITE
+
+        return ArmsView(self.model, _ViewAssembly(np.concatenate(self.qpos), self.model.site(MAGNET_SITE).id),
+                        arms.sensor_pos, arms.sensor_rot)
 
     def contacts(self, q_arms) -> list[ArmContact]:
         """The pairs of geoms of two different arms closer than the margin at ``q_arms`` (one (6,) per arm)."""

@@ -29,13 +29,13 @@ class ArmsStop:
     reason: str | None = None
 
 
-def _moves(arms, q_from, q_to, order, timeout_s):
-    """The moves taking the arms from ``q_from`` to ``q_to`` in ``order``, one arm at a time; (None, why) when a
-    move has no validated path."""
+def _moves(arms, q_from, steps, timeout_s):
+    """The moves of ``steps`` ((arm, target) in order) from ``q_from``, one arm at a time; (None, why) when a move
+    has no validated path."""
     q = [np.asarray(x, float).copy() for x in q_from]
     moves = []
-    for i in order:
-        target = np.asarray(q_to[i], float)
+    for i, target in steps:
+        target = np.asarray(target, float)
         if np.max(np.abs(target - q[i])) < 1e-12:
             continue
         path, reason = validated_path(ArmChecker(arms, i, q), arms.twins[i], q[i], target, ARMS_PLANNER, timeout_s)
@@ -45,6 +45,17 @@ def _moves(arms, q_from, q_to, order, timeout_s):
         moves.append(ArmMove(i, path))
         q[i] = target
     return moves, None
+
+
+def orders(n_arms: int, goal, home) -> list[list[tuple[int, np.ndarray]]]:
+    """The ways tried to reach ``goal`` (one configuration per arm): each arm straight there in the setup's order,
+    then in the reverse order, then (two arms) with the other arm first out of the way at its home, so that
+    arms that must swap places can."""
+    forward = [(i, goal[i]) for i in range(n_arms)]
+    out = [forward, forward[::-1]]
+    if n_arms == 2:
+        out += [[(1, home[1]), (0, goal[0]), (1, goal[1])], [(0, home[0]), (1, goal[1]), (0, goal[0])]]
+    return out
 
 
 def plan_arms_sequence(arms, stops: list[ArmsStop], *, q_home=None, timeout_s: float | None = None,
@@ -67,8 +78,8 @@ def plan_arms_sequence(arms, stops: list[ArmsStop], *, q_home=None, timeout_s: f
     Returns
     -------
     ArmsPlan
-        Every stop reached, each through moves of one arm at a time (arm order as the setup's, else reversed
-        when that order has no path); the others in ``skipped`` with their reason.
+        Every stop reached, each through moves of one arm at a time (``orders``: the setup's order, reversed, or
+        with one arm out of the way first); the others in ``skipped`` with every way's reason.
     """
     home = [np.asarray(q, float) for q in (q_home if q_home is not None else [HOME] * len(arms))]
     plan = ArmsPlan(list(arms.names), arms_fingerprint(arms), made_with=arms.setup.recipe or {})
@@ -78,11 +89,14 @@ def plan_arms_sequence(arms, stops: list[ArmsStop], *, q_home=None, timeout_s: f
         if stop.q is None:
             plan.skipped.append({"label": stop.label, "reason": stop.reason})
             continue
-        order = list(range(len(arms)))
-        moves, reason = _moves(arms, current, stop.q, order, timeout_s)
+        reasons = []
+        for steps in orders(len(arms), stop.q, home):
+            moves, reason = _moves(arms, current, steps, timeout_s)
+            if moves is not None:
+                break
+            reasons.append(reason)
         if moves is None:
-            moves, reason = _moves(arms, current, stop.q, order[::-1], timeout_s)
-        if moves is None:
+            reason = "; ".join(dict.fromkeys(reasons))
             plan.skipped.append({"label": stop.label, "reason": f"motion: {reason}"})
             continue
         current = [np.asarray(q, float) for q in stop.q]
