@@ -43,3 +43,29 @@ def test_the_second_base_is_fitted_with_the_first_arm_parked():
     assert np.linalg.norm(reg.parked_field_T) > 0.5e-3  # the parked magnet is seen ...
     assert reg.offset_mismatch_T < 0.05e-3  # ... and accounted for
     assert reg.shift_m == pytest.approx(true_b.position - setup.arms[1].base.position, abs=0.3e-3)
+
+
+def test_calibrate_register_from_the_command_line(tmp_path, capsys):
+    import json
+
+    from magtwin.cli import main
+
+    setup, _ = build_setup(SetupOptions(setup_file=str(TWO_ARMS)))
+    arms = Arms(setup)
+    true_b = BasePose.from_mm_deg([702.0, 1.5, -1.0, 0.0, -0.1, 179.7])
+    truth = Arms(replace(setup, arms=(setup.arms[0], replace(setup.arms[1], base=true_b))))
+    Q = np.array([s.q for s in calibration_trajectory(arms.twins[1]) if s.q is not None])
+    park = np.array(HOME) + [2.8, 0, 0, 0, 0, 0]  # turned away: a few tens of uT at the sensor
+    readings = np.array([truth.field_sensor([park, q]) for q in Q]) + np.random.default_rng(1).normal(0, 20e-6, (len(Q), 3))
+    csv = tmp_path / "hall_b.csv"
+    csv.write_text("q1,q2,q3,q4,q5,q6,bx_mT,by_mT,bz_mT\n" + "\n".join(
+        ",".join(f"{v:.9f}" for v in [*q, *(b * 1e3)]) for q, b in zip(Q, readings)) + "\n")
+    out = tmp_path / "reg.json"
+    assert main(["calibrate", "register", str(csv), "--setup", str(TWO_ARMS), "--arm", "b", "--parked-joints",
+                 *map(str, park), "--rad", "--out", str(out), "--json"]) == 0
+    got = json.loads(out.read_text())
+    np.testing.assert_allclose(got["base_mm_deg"][:3], true_b.mm_deg[:3], atol=0.3)
+    assert got["offset_mismatch_mT"] < 0.05 and got["format"] == "magtwin.arm-registration"
+    assert main(["calibrate", "register", str(csv), "--setup", str(TWO_ARMS), "--arm", "a", "--parked-joints",
+                 *map(str, park), "--rad"]) == 2
+    assert "one of the further arms b" in capsys.readouterr().err

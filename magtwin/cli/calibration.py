@@ -1,5 +1,7 @@
-"""The calibration commands: odmr simulate|fit, nv fit, calibrate fit|plan, budget."""
+"""The calibration commands: odmr simulate|fit, nv fit, calibrate fit|register|plan, budget."""
 from __future__ import annotations
+
+import math
 
 from magtwin.cli.options import FINITE, SEED, Parser, add_json, add_setup_options, add_workers, number, setup_from_args
 from magtwin.cli.output import emit
@@ -65,6 +67,19 @@ def _calibrate_commands(sub) -> None:
     p.add_argument("--out", required=True, metavar="CAL.toml", help="the calibration file to write")
     add_json(p)
     p.set_defaults(func=cmd_calibrate_fit)
+
+    p = cal.add_parser("register", help="a further arm's base pose, fitted through the sensor the arms share "
+                                        "(its Hall data taken with the other arms parked; docs/two_arms.md section 4)")
+    add_setup_options(p)
+    p.add_argument("data", help="CSV q1..q6 (rad, the registered arm's), bx_mT, by_mT, bz_mT (sensor frame)")
+    p.add_argument("--arm", required=True, metavar="NAME", help="the arm to register (not the first)")
+    p.add_argument("--parked-joints", nargs="+", type=FINITE, required=True, metavar="Q",
+                   help="where every other arm was parked, 6 joints each in the setup's order (degrees; radians "
+                        "with --rad)")
+    p.add_argument("--rad", action="store_true", help="--parked-joints are in radians")
+    p.add_argument("--out", metavar="REGISTRATION.json", help="write the registration here")
+    add_json(p)
+    p.set_defaults(func=cmd_calibrate_register)
 
     p = cal.add_parser("plan", help="a collision-free Hall trajectory designed to identify the whole-bench "
                                     "calibration (D-optimal poses, ordered for the least arm time)")
@@ -148,6 +163,12 @@ def cmd_nv_fit(args) -> int:
 def cmd_calibrate_fit(args) -> int:
     return emit(args, _jobs().calibrate_fit(setup_from_args(args), args.data, out=args.out, with_gain=args.gain,
                                             model=args.model, noise=_noise(args)))
+
+
+def cmd_calibrate_register(args) -> int:
+    q = args.parked_joints if args.rad else [math.radians(v) for v in args.parked_joints]
+    return emit(args, _jobs().calibrate_register(setup_from_args(args), args.data, arm=args.arm, parked_rad=q,
+                                                 out=args.out))
 
 
 def cmd_budget(args) -> int:

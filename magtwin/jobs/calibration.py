@@ -127,6 +127,61 @@ def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=Non
     return JobResult(report, _fit_line(cal, report), Path(path), notes=list(cal.warnings) + _perfect_bench(quick, noise))
 
 
+REGISTRATION_FORMAT = "magtwin.arm-registration"
+
+
+def is_registration_file(path) -> bool:
+    import json
+
+    try:
+        return json.loads(Path(path).read_text()).get("format") == REGISTRATION_FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def calibrate_register(setup, data, *, arm: str, parked_rad, out=None) -> JobResult:
+    """A further arm's base pose fitted through the shared sensor (``calibration.arms.register_arm``): its Hall
+    data (its own joints) taken with every other arm parked at ``parked_rad`` (6 per other arm, in the setup's
+    order), the sensor's pose and offset those of the setup (its first arm's calibration, ``--calibration``)."""
+    from calibration.arms import register_arm
+    from twin.model.arms import Arms
+
+    arms = Arms(setup)
+    if arm not in arms.names[1:]:
+        raise ConfigError(f"--arm {arm!r}: one of the further arms {', '.join(arms.names[1:]) or '(none: one arm)'} "
+                          f"(the first arm's calibration is the frame the others are registered into)")
+    index = arms.names.index(arm)
+    others = [i for i in range(len(arms)) if i != index]
+    parked = np.asarray(parked_rad, float).ravel()
+    if parked.size != 6 * len(others):
+        raise ConfigError(f"--parked-joints: 6 per other arm ({', '.join(arms.names[i] for i in others)}), got "
+                          f"{parked.size}")
+    q_parked = [None] * len(arms)
+    for k, i in enumerate(others):
+        q_parked[i] = arms.twins[i].validate_joints(parked[6 * k:6 * k + 6])
+    Q, b = read_hall_data(data)
+    arms.twins[index].validate_joints(Q)
+    offset = arms.sensor_rot.T @ arms.twins[0].field.background_T
+    reg = register_arm(arms, index, q_parked, Q, b, (arms.sensor_pos, arms.sensor_rot), offset)
+    summary = {"format": REGISTRATION_FORMAT, "arm": arm, "base_mm_deg": [round(v, 4) for v in reg.base.mm_deg],
+               "nominal_base_mm_deg": [round(v, 4) for v in arms.twins[index].setup.base.mm_deg],
+               "shift_mm": np.round(reg.shift_m * 1e3, 4).tolist(), "turn_deg": round(math.degrees(reg.turn_rad), 4),
+               "parked_field_mT": np.round(reg.parked_field_T * 1e3, 5).tolist(),
+               "offset_mismatch_mT": round(reg.offset_mismatch_T * 1e3, 5),
+               "residual_rms_mT": round(reg.fit.residual_rms_after_T * 1e3, 5), "n_points": reg.fit.n_points}
+    if out:
+        check_replaceable(out, is_registration_file, "registration file")
+        write_json(out, summary)
+    line = (f"arm {arm}: base_mm_deg = [{', '.join(f'{v:.3f}' for v in reg.base.mm_deg)}] (moved "
+            f"{np.linalg.norm(reg.shift_m) * 1e3:.2f} mm and {math.degrees(reg.turn_rad):.3f} deg from the setup's); the "
+            f"parked arms' {np.linalg.norm(reg.parked_field_T) * 1e3:.3f} mT accounted for within "
+            f"{reg.offset_mismatch_T * 1e3:.3f} mT of the first arm's Hall offset: put it in the setup file's [[arm]]")
+    notes = [] if reg.offset_mismatch_T < 0.1e-3 else [
+        f"the Hall offset this fit finds is {reg.offset_mismatch_T * 1e3:.3f} mT from the first arm's after the parked "
+        f"arms' field: was an arm somewhere else than --parked-joints says, or is --calibration another bench's?"]
+    return JobResult(summary, line, notes=notes)
+
+
 def _perfect_bench(quick, noise) -> list[str]:
     """A note when the nominal twin already predicts the readings within their noise: the data came from a bench
     with no error to find (``magtwin run --robot sim`` reads the twin itself), so the calibration changes nothing."""
