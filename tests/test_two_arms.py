@@ -151,11 +151,16 @@ def test_a_gradient_goal_is_met_within_ten_percent(designer, arms):
 
 
 def test_a_pull_beyond_the_payload_is_refused_with_its_numbers(designer, monkeypatch):
-    from twin.field import forces
+    from dataclasses import replace
 
-    monkeypatch.setattr(forces, "PAYLOAD_KG", 0.17)  # 1 g of reserve over the tool's 169 g
+    for twin in designer.arms.twins:  # an arm rated for 170 g: 1 g of reserve over the tool's 169 g
+        monkeypatch.setattr(twin, "robot", replace(twin.robot, payload_kg=0.17))
     d = designer.design(10e-3 * direction(0.0, 0.0))
-    assert not d.ok and "exceeds a payload" in d.reason and " N on its magnet (limit" in d.reason
+    assert not d.ok and "the magnets' pull exceeds a payload" in d.reason and "0.011 N an arm has left" in d.reason
+    for twin in designer.arms.twins:  # 10 g of reserve (0.099 N): the pairs are tried, and the exact loads refuse
+        monkeypatch.setattr(twin, "robot", replace(twin.robot, payload_kg=0.179))
+    d = designer.design(10e-3 * direction(0.0, 0.0))
+    assert not d.ok and "exceeds a payload" in d.reason and " N on its magnet (limit 0.099 N)" in d.reason
 
 
 def test_design_for_two_arms_writes_the_named_columns(tmp_path):
@@ -181,6 +186,18 @@ def test_one_arm_uniform_objective_never_strays_more_than_the_default(tmp_path):
                  "--json", "--quiet", "--workers", "1"]) == 0
     rows = [r for r in csv.DictReader((out / "design.csv").open()) if r["ok"] == "1"]
     assert rows and all(float(r["spread_mT"]) <= float(r["default_spread_mT"]) + 1e-9 for r in rows)
+
+
+def test_the_arm_is_read_from_its_mjcf_and_is_the_ned2(arms):
+    """The description every two-arm path reads (Twin.robot) is the MJCF's, and for the Ned2 the documented facts."""
+    from twin.bench.magnet import PAYLOAD_KG
+    from twin.bench.ned2 import HOME, JOINTS, ROBOT_BODIES
+
+    for twin in arms.twins:
+        r = twin.robot
+        assert r.joints == JOINTS and r.bodies == ROBOT_BODIES and r.payload_kg == PAYLOAD_KG
+        np.testing.assert_array_equal(r.home_rad, HOME)
+        np.testing.assert_array_equal(r.joint_range_rad, twin.joint_range)
 
 
 def test_info_lists_the_arms(capsys):

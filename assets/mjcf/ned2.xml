@@ -116,6 +116,11 @@
     <position name="joint_6" joint="joint_6" class="xl330"/>
   </actuator>
 
+  <custom>
+    <!-- Niryo's rated payload at the tool flange (kg): what magtwin checks a tool and the magnets' pull against. -->
+    <numeric name="payload_kg" data="0.3"/>
+  </custom>
+
   <keyframe>
     <key name="home" qpos="0 0.5 -1.25 0 0 0" ctrl="0 0.5 -1.25 0 0 0"/>
   </keyframe>

@@ -29,7 +29,6 @@ from calibration.arms import fitted_sensor_pose, parked_field, register_arm
 from calibration.bench.fit import SENSOR_MODEL, fit_bench
 from calibration.bench.trajectory import calibration_trajectory
 from twin.bench.hall_model import HallModel
-from twin.bench.ned2 import HOME
 from twin.bench.setup import BasePose, SensorPose
 from twin.bench.setup_file import SetupOptions, build_setup
 from twin.core.io import OutputFolder, atomic_write_text, write_json
@@ -78,7 +77,7 @@ def _readings(truth: Arms, q_arms_list, hall: HallModel, samples: int, rng) -> n
 def parked(twin) -> np.ndarray:
     """Where an arm waits while the other is calibrated: home, turned about joint 1 as far from the sensor as its
     range allows (its magnet then a few tens of uT at the sensor, and accounted for)."""
-    q = np.array(HOME, float)
+    q = np.array(twin.robot.home_rad, float)
     lo, hi = twin.planning_range[0]
     tries = [np.r_[v, q[1:]] for v in (lo, hi)]
     return max(tries, key=lambda x: float(np.linalg.norm(twin.state(x).magnet_pos - twin.sensor_pos)))
@@ -180,7 +179,7 @@ def octant_stage(calibrated: Arms, truth: Arms, exp, out: Path, rng) -> tuple[di
         B_target = np.asarray(r["target"]["B_target_mT"]) * 1e-3
         B, spread, _ = truth_quality(truth, r["q_meas"], size)
         d, _ = most_uniform(single.twin, single.candidates("auto", B_target), size)
-        alone = truth_quality(truth, [d.q, HOME], size, only=0)[1] if d.ok else math.nan
+        alone = truth_quality(truth, [d.q, d.q], size, only=0)[1] if d.ok else math.nan  # the first arm alone
         rows.append({"label": r["label"], "angle_error_deg": float(np.degrees(angle_between(B, B_target))),
                      "magnitude_error_mT": float(abs(np.linalg.norm(B) - np.linalg.norm(B_target)) * 1e3),
                      "spread_mT": spread * 1e3, "single_arm_spread_mT": alone * 1e3, "ratio": spread / alone})

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.bench.magnet import MU0, PAYLOAD_KG
+from twin.bench.magnet import MU0
 from twin.core.errors import ConfigError
 from twin.core.rotations import angle_between, fibonacci_sphere, frames_with_x
 from twin.design.base import AMPLITUDE_TOL_T, ANGLE_TOL_RAD
@@ -207,7 +207,7 @@ class TwoArmDesigner:
     @property
     def force_reserve_N(self) -> float:
         """The smaller arm's payload reserve as a force (``twin.field.forces``), N."""
-        return min(max(PAYLOAD_KG - t.setup.tool.mass_kg, 0.0) * G_M_S2 for t in self.arms.twins)
+        return min(max(t.robot.payload_kg - t.setup.tool.mass_kg, 0.0) * G_M_S2 for t in self.arms.twins)
 
     def dipole_force_bound(self, a: "ArmPlacements", b: "ArmPlacements") -> np.ndarray:
         """The largest force (N) two dipoles at each pair's (i, j) distance make over their orientations, the
@@ -253,8 +253,14 @@ class TwoArmDesigner:
                 reasons.append(f"share {alpha:g}: {'arm ' + self.arms.names[0] if a is None else 'arm ' + self.arms.names[1]}"
                                f" has no free pose making its part of the field")
                 continue
-            pairs = self.pairs(a, b, self.ranked_pairs(a, b, B, goal))
-            if not pairs:
+            ranked = self.ranked_pairs(a, b, B, goal)
+            pairs = self.pairs(a, b, ranked)
+            if not len(ranked):
+                weakest = float(self.dipole_force_bound(a, b).min())
+                reasons.append(f"share {alpha:g}: the magnets' pull exceeds a payload: even the farthest pair pulls up "
+                               f"to {weakest:.3f} N, above {FORCE_PREFILTER:g} x the {self.force_reserve_N:.3f} N an "
+                               f"arm has left beside its tool")
+            elif not pairs:
                 reasons.append(f"share {alpha:g}: {len(a.free)} x {len(b.free)} free placements, no pair keeps the "
                                f"arms {self.arms.setup.margin_m * 1e3:g} mm apart")
             found += [d for d in (self.polish(B, qa, qb) for qa, qb in pairs) if d is not None]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.bench.magnet import PAYLOAD_KG, ToolSpec
+from twin.bench.magnet import ToolSpec
 from twin.core.lazy import lazy_module
 from twin.field.sources import ToolField
 
@@ -79,10 +79,11 @@ class HoldingLoad:
                 "ok": bool(self.ok)}
 
 
-def holding_load(arm: str, tool: ToolSpec, force_N, torque_Nm, magnet_pos, wrist_pos) -> HoldingLoad:
-    """The load of ``force_N`` and ``torque_Nm`` (about the magnet's centre) on an arm whose wrist centre is at
-    ``wrist_pos``, against its payload reserve."""
+def holding_load(arm: str, tool: ToolSpec, force_N, torque_Nm, magnet_pos, wrist_pos,
+                 payload_kg: float) -> HoldingLoad:
+    """The load of ``force_N`` and ``torque_Nm`` (about the magnet's centre) on an arm rated for ``payload_kg``
+    whose wrist centre is at ``wrist_pos``, against its payload reserve."""
     r = np.asarray(magnet_pos, float) - np.asarray(wrist_pos, float)
-    reserve = max(PAYLOAD_KG - tool.mass_kg, 0.0) * G_M_S2
+    reserve = max(payload_kg - tool.mass_kg, 0.0) * G_M_S2
     about_wrist = np.asarray(torque_Nm, float) + np.cross(r, force_N)
     return HoldingLoad(arm, np.asarray(force_N, float), about_wrist, reserve, reserve * float(np.linalg.norm(r)))

@@ -10,13 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.bench.ned2 import ROBOT_BODIES
 from twin.bench.setup import Setup
 from twin.core.errors import ConfigError
 from twin.core.lazy import lazy_module
 from twin.field.forces import HoldingLoad, force_torque, holding_load
 from twin.field.quality import MagnetPoses, sensor_field
 from twin.field.sources import FieldModel
+from twin.model.robot import BASE_BODY
 
 mujoco = lazy_module("mujoco")
 
@@ -91,7 +91,7 @@ class ArmsModel:
                      for i in range(len(setups))]
         self.geom_arm = np.full(m.ngeom, -1)
         for i in range(len(setups)):
-            root = m.body(f"{arm_prefix(i)}{ROBOT_BODIES[0]}").id
+            root = m.body(f"{arm_prefix(i)}{BASE_BODY}").id
             for g in range(m.ngeom):
                 if m.body_rootid[m.geom_bodyid[g]] == root:
                     self.geom_arm[g] = i
@@ -194,7 +194,8 @@ class Arms:
                 if j != i:
                     f, t = force_torque(other.field, pose[j], twin.field, pose[i])
                     F, T = F + f, T + t
-            out.append(holding_load(self.names[i], twin.setup.tool, F, T, pose[i][0], twin.wrist_position(q)))
+            out.append(holding_load(self.names[i], twin.setup.tool, F, T, pose[i][0], twin.wrist_position(q),
+                                    twin.robot.payload_kg))
         return out
 
 

@@ -15,6 +15,7 @@ from twin.core.errors import ConfigError
 from twin.core.lazy import lazy_module
 from twin.field.sources import FieldModel, ToolField
 from twin.model.assembly import Assembly, build_model
+from twin.model.robot import RobotDescription
 
 mujoco = lazy_module("mujoco")
 
@@ -112,6 +113,8 @@ class Twin:
         self.shoulder_pos = self.data.xanchor[self.model.joint("joint_2").id].copy()
         # world <- base_link (the setup's base pose, or the scene file's): sampling patterns turn with the robot
         self.base_rot = self.data.xmat[self.model.body("base_link").id].reshape(3, 3).copy()
+        # the arm as data (its joints, bodies, home and payload, from the MJCF): what code for several arms reads
+        self.robot = RobotDescription.from_model(self.model)
         self._check_sensor_is_free()
         self._check_base_is_clear()
         self._check_sensor_in_reach()

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.bench.ned2 import HOME
 from twin.model.arms import ArmChecker
 from twin.planning.arms_plans import ArmMove, ArmsPlan, ArmsWaypoint, arms_fingerprint
 from twin.planning.sequence import validated_path
@@ -69,7 +68,7 @@ def plan_arms_sequence(arms, stops: list[ArmsStop], *, q_home=None, timeout_s: f
     stops : list of ArmsStop
         The stops, in order.
     q_home : sequence of ndarray, optional
-        Where each arm starts (default: every arm at the Ned2's home).
+        Where each arm starts (default: each at its robot's home keyframe, ``Twin.robot``).
     timeout_s : float, optional
         A wall-clock cap per motion's OMPL attempt (default: its iteration budget, reproducible).
     progress : callable, optional
@@ -81,7 +80,7 @@ def plan_arms_sequence(arms, stops: list[ArmsStop], *, q_home=None, timeout_s: f
         Every stop reached, each through moves of one arm at a time (``orders``: the setup's order, reversed, or
         with one arm out of the way first); the others in ``skipped`` with every way's reason.
     """
-    home = [np.asarray(q, float) for q in (q_home if q_home is not None else [HOME] * len(arms))]
+    home = [np.asarray(q, float) for q in (q_home if q_home is not None else [t.robot.home_rad for t in arms.twins])]
     plan = ArmsPlan(list(arms.names), arms_fingerprint(arms), made_with=arms.setup.recipe or {})
     plan.waypoints.append(ArmsWaypoint(0, "home", np.array(home), arms.field_sensor(home)))
     current = home
