@@ -4,6 +4,7 @@ gradient case designed on the calibrated twin, run on the simulated arms and sco
 the single-arm baseline (docs/two_arms.md section 7).
 
 Stages:
+
 1. calibration: the first arm's trajectory with the second parked (the sensor's pose, polarization and offset
    fitted, ``SENSOR_MODEL``), then the second's with the first parked, its base registered through the sensor
    (``calibration.arms``);
