@@ -152,3 +152,19 @@ def test_the_issues_example_one_magnet_30_mm_away_spreads_about_1_mT_over_half_a
     assert abs(G[0, 0, 0]) == pytest.approx(on_axis, rel=0.05)
     assert 0.5e-3 < spread.spread_T[0] < 2e-3
     assert 14e6 < spread.broadening_Hz[0] < 56e6
+
+
+def test_the_command_lines_gradient_keeps_its_digits_for_a_far_magnet(capsys):
+    """``magtwin field --gradient --json`` with the magnet half a metre away (|G| ~ 1e-4 mT/mm): the tensor in the
+    JSON is still traceless and symmetric within 1e-6 of its norm (rounding it to fixed decimals would not be)."""
+    import json
+
+    from magtwin.cli import main
+
+    q = ["2.5", "0.3", "-1.0", "1.0", "1.2", "0.5"]  # the arm turned away from the sensor
+    assert main(["field", "--joints", *q, "--rad", "--gradient", "--json", "--sensor-rpy-deg", "30", "-40", "75"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    G = np.array(out["gradient_mT_per_mm"])
+    norm = np.linalg.norm(G)
+    assert out["distance_m"] > 0.4 and norm < 1e-3
+    assert abs(np.trace(G)) < 1e-6 * norm and np.linalg.norm(G - G.T) < 1e-6 * norm

@@ -86,8 +86,9 @@ def quality_summary(poses: MagnetPoses, sensor_pos, sensor_rot, *, gradient: boo
     out: dict = {}
     if gradient:
         G = sensor_gradient(poses, sensor_pos, sensor_rot, model)[0]  # T/m = mT/mm
-        out["gradient_mT_per_mm"] = np.round(G, 9).tolist()
-        out["gradient_norm_mT_per_mm"] = round(float(np.linalg.norm(G)), 9)
+        # not rounded: a far magnet's gradient is ~1e-4 mT/mm, and its trace and asymmetry are checked at 1e-6 of it
+        out["gradient_mT_per_mm"] = G.tolist()
+        out["gradient_norm_mT_per_mm"] = float(np.linalg.norm(G))
     if sample_size_m is not None:
         out.update(sample_spread(poses, sensor_pos, sensor_rot, sample_size_m, nv_axis, model).as_dict())
     return out
