@@ -221,3 +221,23 @@ def test_vector_magnet_of_two_arms_needs_one_robot_per_arm(tmp_path):
         magtwin.VectorMagnet(robots=["sim"], setup=str(TWO_ARMS), log_dir=tmp_path / "s")
     with pytest.raises(MagtwinError, match="needs setup= a setup of several arms"):
         magtwin.VectorMagnet(robots=["sim", "sim"], log_dir=tmp_path / "t")
+
+
+def test_a_stopped_arms_run_resumes_only_with_its_plan(arms, plan, tmp_path):
+    robots = [connect_robot("sim", setup=t.setup) for t in arms.twins]
+    links = [FailingLink(robots[0], 10**9), FailingLink(robots[1], 3)]
+    first = execute_arms_plan(plan, arms, links, None, tmp_path / "run")
+    assert first.stopped and first.completed < plan.n_targets
+    with pytest.raises(MagtwinError):  # a new run never writes over the log
+        execute_arms_plan(plan, arms, robots, None, tmp_path / "run")
+    # the arms are where the stop left them: put them at the last completed waypoint, as a user would
+    at = plan.waypoints[first.completed].q
+    for r, q in zip(robots, at):
+        r.move_joints(q, 0.3)
+    again = execute_arms_plan(plan, arms, robots, None, tmp_path / "run", resume=True)
+    assert again.stopped is None and again.completed == plan.n_targets
+    kinds = [r["type"] for r in read_records(again.log)]
+    assert kinds.count("start") == 1 and kinds.count("resume") == 1 and kinds[-1] == "done"
+    other = plan_arms_sequence(arms, [ArmsStop("home again", [t.robot.home_rad for t in arms.twins], None, None)])
+    with pytest.raises(MagtwinError):  # a log resumes only with the plan it was made for
+        execute_arms_plan(other, arms, robots, None, tmp_path / "run", resume=True)
