@@ -75,7 +75,8 @@ def test_an_arms_plan_round_trips_and_refuses_an_edit(plan, tmp_path):
 
 
 def test_a_plan_for_another_bench_is_refused_before_anything_moves(plan, tmp_path):
-    text = TWO_ARMS.read_text().replace("700.0, 0.0, 0.0, 0.0, 0.0, 180.0", "720.0, 0.0, 0.0, 0.0, 0.0, 180.0")
+    text = TWO_ARMS.read_text().replace("700.0, 0.0, 0.0, 0.0, 0.0, 180.0", "720.0, 0.0, 0.0, 0.0, 0.0, 180.0") \
+        .replace('tool = "magnet_flipped.toml"', f'tool = "{TWO_ARMS.parent / "magnet_flipped.toml"}"')
     (tmp_path / "moved.toml").write_text(text)
     moved = Arms(build_setup(SetupOptions(setup_file=str(tmp_path / "moved.toml")))[0])
     robots = [connect_robot("sim", setup=t.setup) for t in moved.twins]

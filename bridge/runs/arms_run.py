@@ -124,7 +124,7 @@ def run_arms_waypoint(arms, robots, hall, w, speed, tol: Tolerances, log, on_way
             if j != m.arm and np.max(np.abs(got - planned)) > tol.tracking_rad:
                 raise RunStopped(f"arm {arms.names[j]} is not where the move of arm {arms.names[m.arm]} was "
                                  f"validated for ({np.degrees(np.max(np.abs(got - planned))):.2f} deg off)")
-        via = move_gate(arms, m, held).check(q_now[m.arm], m.q[1:], speed, where=where)
+        via = _checked_move(move_gate(arms, m, held), m, q_now[m.arm], speed, tol, log, where)
         send(robots[m.arm], via, speed, where=where)
         robots[m.arm].settle(tol.settle_s)
     if tol.sag_correction:
@@ -137,6 +137,18 @@ def run_arms_waypoint(arms, robots, hall, w, speed, tol: Tolerances, log, on_way
         raise RunStopped(record["failure"])
     log.append({"type": "waypoint", **record})
     return record
+
+
+def _checked_move(gate, m, q_now, speed, tol: Tolerances, log, where: str):
+    """The move through the gate from where its arm is; an arm that sagged under its tool by a fraction of a
+    milliradian from the move's validated start can graze the margin where the plan did not: within the tracking
+    tolerance of that start, the move is checked from it (the path commanded is the validated one), and the log
+    says so (as ``bridge.runs.run`` does for one arm)."""
+    if gate.allows(q_now, m.q[1:], speed) or np.max(np.abs(q_now - m.q[0])) > tol.tracking_rad:
+        return gate.check(q_now, m.q[1:], speed, where=where)
+    via = gate.check(m.q[0], m.q[1:], speed, where=where)
+    log.append({"type": "checked_from_plan", "arm": int(m.arm), "q_meas": np.round(q_now, 6).tolist()})
+    return via
 
 
 def _correct_sags(arms, robots, w, speed, tol: Tolerances, log) -> None:

@@ -30,6 +30,7 @@ from twin.field.forces import G_M_S2
 from twin.field.gradient import dipole_gradient
 from twin.field.placements import RESIDUAL_TOL_T, dipole_placements, field_placements
 from twin.field.quality import MagnetPoses, sample_spread, sensor_field, sensor_gradient
+from twin.model.arms import ARMS_HEADROOM_M
 
 OBJECTIVES = ("default", "uniform", "gradient")
 DIRECTIONS = 400  # placement directions around the sensor
@@ -221,7 +222,8 @@ class TwoArmDesigner:
         until KEEP: a list of (q_a, q_b)."""
         found = []
         for i, j in ranked:
-            pair = next(((qa, qb) for qa in a.free[i] for qb in b.free[j] if self.arms.between.clear([qa, qb])), None)
+            pair = next(((qa, qb) for qa in a.free[i] for qb in b.free[j]
+                         if self.arms.between.clear([qa, qb], ARMS_HEADROOM_M)), None)
             if pair is not None:
                 found.append(pair)
                 if len(found) >= KEEP:
@@ -234,7 +236,7 @@ class TwoArmDesigner:
         a, b = self.designers
         B_b_own = b.twin.state(qb).B_world - self.background_T
         qa2 = a.polisher.polish(qa, self.sensor_rot @ np.asarray(B_sensor_T, float) - B_b_own)
-        if qa2 is None or not a.checker.is_free(qa2) or not self.arms.between.clear([qa2, qb]):
+        if qa2 is None or not a.checker.is_free(qa2) or not self.arms.between.clear([qa2, qb], ARMS_HEADROOM_M):
             return None
         poses = self.arms.magnet_poses([qa2[None], qb[None]])
         B = sensor_field(poses, self.sensor_pos, self.sensor_rot)[0]

@@ -21,6 +21,10 @@ from twin.model.robot import BASE_BODY
 mujoco = lazy_module("mujoco")
 
 JOINTS_PER_ARM = 6
+# Designs and plans keep the arms this much further apart than the margin the safety gate checks: what the real
+# arms do departs a little from the validated polylines (servo lag between via points, sag at the stops), and the
+# gate, checking from the measured joints, must still find the margin free (docs/two_arms.md section 6).
+ARMS_HEADROOM_M = 0.003
 
 
 def arm_prefix(index: int) -> str:
@@ -104,8 +108,10 @@ class ArmsModel:
         return ArmsView(self.model, _ViewAssembly(np.concatenate(self.qpos), self.model.site(MAGNET_SITE).id),
                         arms.sensor_pos, arms.sensor_rot)
 
-    def contacts(self, q_arms) -> list[ArmContact]:
-        """The pairs of geoms of two different arms closer than the margin at ``q_arms`` (one (6,) per arm)."""
+    def contacts(self, q_arms, headroom_m: float = 0.0) -> list[ArmContact]:
+        """The pairs of geoms of two different arms closer than the margin (plus ``headroom_m``, at most the
+        margin) at ``q_arms`` (one (6,) per arm)."""
+        within = self.margin_m + min(headroom_m, self.margin_m)  # MuJoCo reports pairs within both gaps, 2 margins
         for adr, q in zip(self.qpos, q_arms):
             self.data.qpos[adr] = q
         mujoco.mj_kinematics(self.model, self.data)
@@ -113,13 +119,13 @@ class ArmsModel:
         out = []
         for c in self.data.contact[: self.data.ncon]:
             a1, a2 = self.geom_arm[c.geom1], self.geom_arm[c.geom2]
-            if a1 >= 0 and a2 >= 0 and a1 != a2 and c.dist < self.margin_m:
+            if a1 >= 0 and a2 >= 0 and a1 != a2 and c.dist < within:
                 out.append(ArmContact(self.names[a1], self.names[a2], self.model.geom(c.geom1).name,
                                       self.model.geom(c.geom2).name, float(c.dist)))
         return sorted(out, key=lambda c: c.distance_m)
 
-    def clear(self, q_arms) -> bool:
-        return not self.contacts(q_arms)
+    def clear(self, q_arms, headroom_m: float = 0.0) -> bool:
+        return not self.contacts(q_arms, headroom_m)
 
 
 class Arms:
@@ -212,15 +218,18 @@ class ArmChecker:
         The arm that moves.
     q_arms : sequence of ndarray
         Every arm's configuration (the moving arm's entry is ignored).
+    headroom_m : float
+        Arm-arm pairs count closer than the margin plus this (planning: ``ARMS_HEADROOM_M``; the gate: 0).
     """
 
-    def __init__(self, arms: "Arms", index: int, q_arms):
+    def __init__(self, arms: "Arms", index: int, q_arms, headroom_m: float = 0.0):
         from twin.model.collision import CollisionChecker
 
         self.arms, self.index = arms, index
         self.own = CollisionChecker(arms.twins[index].assembly)
         self.assembly = self.own.assembly
         self.q_arms = [np.asarray(q, float).copy() for q in q_arms]
+        self.headroom_m = headroom_m
 
     def _all(self, q) -> list[np.ndarray]:
         out = list(self.q_arms)
@@ -228,13 +237,13 @@ class ArmChecker:
         return out
 
     def is_free(self, q) -> bool:
-        return self.own.is_free(q) and self.arms.between.clear(self._all(q))
+        return self.own.is_free(q) and self.arms.between.clear(self._all(q), self.headroom_m)
 
     def check(self, q):
         from twin.model.collision import CollisionReport, Contact
 
         report = self.own.check(q)
         between = [Contact(c.geom1, c.geom2, c.arm1, c.arm2, c.distance_m, False, f"arm {c.arm2}")
-                   for c in self.arms.between.contacts(self._all(q))]
+                   for c in self.arms.between.contacts(self._all(q), self.headroom_m)]
         contacts = sorted([*report.contacts, *between], key=lambda c: c.distance_m)
         return CollisionReport(free=not contacts, contacts=contacts)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.model.arms import ArmChecker
+from twin.model.arms import ARMS_HEADROOM_M, ArmChecker
 from twin.planning.arms_plans import ArmMove, ArmsPlan, ArmsWaypoint, arms_fingerprint
 from twin.planning.sequence import validated_path
 
@@ -37,7 +37,8 @@ def _moves(arms, q_from, steps, timeout_s):
         target = np.asarray(target, float)
         if np.max(np.abs(target - q[i])) < 1e-12:
             continue
-        path, reason = validated_path(ArmChecker(arms, i, q), arms.twins[i], q[i], target, ARMS_PLANNER, timeout_s)
+        checker = ArmChecker(arms, i, q, ARMS_HEADROOM_M)
+        path, reason = validated_path(checker, arms.twins[i], q[i], target, ARMS_PLANNER, timeout_s)
         if path is None:
             return None, f"arm {arms.names[i]}: {reason}"
         path[0], path[-1] = q[i], target
