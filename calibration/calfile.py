@@ -348,7 +348,9 @@ def apply_calibration(setup: Setup, cal: CalFile) -> Setup:
     -------
     Setup
         The sensor moved, the magnet seated and its polarization scaled, the arm's joint zeros and link offsets
-        applied, the Hall offset as background and the gain for the bridge.
+        applied, the Hall offset as background and the gain for the bridge. On a setup of several arms the
+        magnet and the arm are the first arm's; the sensor, its offset and gains are every arm's
+        (docs/two_arms.md section 4).
     """
     sensor = SensorPose(position_m=tuple(cal.sensor.position_m), rpy_rad=tuple(np.radians(cal.sensor.rpy_deg)))
     _check_same_bench(setup, sensor, cal)
@@ -357,7 +359,9 @@ def apply_calibration(setup: Setup, cal: CalFile) -> Setup:
     background = sensor.rotation @ (np.array(cal.hall.offset_mT) * 1e-3)
     gain = tuple(tuple(row) for row in cal.hall.gain)
     rms = cal.calibration.residual_rms_after_mT
-    return replace(setup, sensor=sensor, tool=replace(tool, magnet=magnet, seat=_seat(cal)), arm=_arm(cal),
+    calibrated_tool = replace(tool, magnet=magnet, seat=_seat(cal))
+    arms = setup.arms and (replace(setup.arms[0], tool=calibrated_tool), *setup.arms[1:])  # the first arm's tool
+    return replace(setup, sensor=sensor, tool=calibrated_tool, arm=_arm(cal), arms=arms,
                    background_T=tuple(background), calibration=cal.calibration.id,
                    hall_gain=None if np.allclose(gain, np.eye(3)) else gain,
                    calibration_rms_T=None if rms is None else rms * 1e-3)

@@ -69,3 +69,33 @@ def test_calibrate_register_from_the_command_line(tmp_path, capsys):
     assert main(["calibrate", "register", str(csv), "--setup", str(TWO_ARMS), "--arm", "a", "--parked-joints",
                  *map(str, park), "--rad"]) == 2
     assert "one of the further arms b" in capsys.readouterr().err
+
+
+def test_the_first_arm_is_calibrated_with_the_other_parked_and_its_field_is_not_the_offset(tmp_path, capsys):
+    """calibrate fit on a setup of two arms: refused without --parked-joints; with them, the file's Hall offset is
+    the chip's own (the parked magnet's field taken off), and the calibration applies to the setup of two."""
+    import json
+
+    from calibration.calfile import apply_calibration, load_calibration
+    from magtwin.cli import main
+
+    setup, _ = build_setup(SetupOptions(setup_file=str(TWO_ARMS)))
+    arms = Arms(setup)
+    offset = np.array([0.02e-3, -0.03e-3, 0.01e-3])  # the chip's own, sensor frame
+    Q = np.array([s.q for s in calibration_trajectory(arms.twins[0]) if s.q is not None])
+    park = np.array(HOME)  # not turned away: 0.8 mT of the other magnet at the sensor
+    readings = np.array([arms.field_sensor([q, park]) for q in Q]) + offset
+    readings += np.random.default_rng(2).normal(0, 10e-6, readings.shape)
+    csv = tmp_path / "hall_a.csv"
+    csv.write_text("q1,q2,q3,q4,q5,q6,bx_mT,by_mT,bz_mT\n" + "\n".join(
+        ",".join(f"{v:.9f}" for v in [*q, *(b * 1e3)]) for q, b in zip(Q, readings)) + "\n")
+    args = ["calibrate", "fit", str(csv), "--setup", str(TWO_ARMS), "--model", "sensor", "--out", str(tmp_path / "a.toml")]
+    assert main(args) == 2 and "--parked-joints" in capsys.readouterr().err
+    assert main([*args, "--parked-joints", *map(str, park), "--rad", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert np.linalg.norm(report["parked_field_mT"]) > 0.5
+    cal = load_calibration(tmp_path / "a.toml")
+    np.testing.assert_allclose(np.array(cal.hall.offset_mT) * 1e-3, offset, atol=5e-6)
+    calibrated = Arms(apply_calibration(setup, cal))  # the sum of both magnets then predicts the readings
+    predicted = np.array([calibrated.field_sensor([q, park]) for q in Q[:5]])
+    np.testing.assert_allclose(predicted, readings[:5], atol=40e-6)

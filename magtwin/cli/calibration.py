@@ -64,6 +64,10 @@ def _calibrate_commands(sub) -> None:
     p.add_argument("--gain", action="store_true",
                    help="with --model sensor: also fit a 3x3 gain/cross-axis matrix (the bench model always does)")
     _noise_options(p)
+    p.add_argument("--parked-joints", nargs="+", type=FINITE, metavar="Q",
+                   help="a setup of several arms: where the other arms were parked, 6 joints each in the setup's "
+                        "order (degrees; radians with --rad); their field is taken off the Hall offset")
+    p.add_argument("--rad", action="store_true", help="--parked-joints are in radians")
     p.add_argument("--out", required=True, metavar="CAL.toml", help="the calibration file to write")
     add_json(p)
     p.set_defaults(func=cmd_calibrate_fit)
@@ -161,8 +165,10 @@ def cmd_nv_fit(args) -> int:
 
 
 def cmd_calibrate_fit(args) -> int:
+    parked = None if args.parked_joints is None else (
+        args.parked_joints if args.rad else [math.radians(v) for v in args.parked_joints])
     return emit(args, _jobs().calibrate_fit(setup_from_args(args), args.data, out=args.out, with_gain=args.gain,
-                                            model=args.model, noise=_noise(args)))
+                                            model=args.model, noise=_noise(args), parked_rad=parked))
 
 
 def cmd_calibrate_register(args) -> int:

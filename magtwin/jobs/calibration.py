@@ -97,12 +97,15 @@ def nv_fit(points, *, D_Hz=2.870e9, Pi_Hz=0.0, gamma=28.03e9, method="lines", an
     return JobResult(out, line, notes=notes)
 
 
-def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=None) -> JobResult:
+def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=None, parked_rad=None) -> JobResult:
     """A Hall calibration from a CSV of joints and readings, written as cal.toml: the whole bench (every
     parameter the data identify; docs/calibration.md) or, with ``model="sensor"``, the sensor pose,
-    polarization scale and Hall offset (and a gain matrix with ``with_gain``)."""
+    polarization scale and Hall offset (and a gain matrix with ``with_gain``). On a setup of several arms the data
+    are the first arm's with the others parked at ``parked_rad`` (6 per other arm): their field is taken off the
+    fitted offset, so that the file holds the chip's own (docs/two_arms.md section 4)."""
     check_replaceable(out, is_calibration_file, "calibration file")
-    twin = Twin(setup)
+    parked = _parked_others(setup, parked_rad)
+    twin = Twin(setup.arm_setups()[0])
     Q, b = read_hall_data(data)
     twin.validate_joints(Q)
     quick = check_calibration_data(twin, Q, b)
@@ -117,14 +120,50 @@ def calibrate_fit(setup, data, *, out, with_gain=False, model="bench", noise=Non
     else:
         with working("calibrate fit: whole bench"):
             cal = fit_bench(twin, Q, b, noise=noise or NoiseModel())
+    parked_T = _take_off_parked(setup, cal, parked, Q[0])
     path = write_calibration(out, twin, cal, source=str(data))
     report = {"model": model, "values": cal.values, "sigmas": cal.sigmas, "condition_number": cal.condition_number,
               "residual_rms_before_mT": cal.residual_rms_before_T * 1e3,
               "residual_rms_after_mT": cal.residual_rms_after_T * 1e3, "n_points": cal.n_points,
               "warnings": cal.warnings, "calibration_file": str(path)}
+    if parked_T is not None:
+        report["parked_field_mT"] = np.round(parked_T * 1e3, 6).tolist()
     if model != "sensor":
         report |= fit_report(cal)
     return JobResult(report, _fit_line(cal, report), Path(path), notes=list(cal.warnings) + _perfect_bench(quick, noise))
+
+
+def _parked_others(setup, parked_rad):
+    """The other arms' parked joints (one (6,) per arm, None for the first) on a setup of several arms, checked;
+    None on one arm (where ``parked_rad`` is refused)."""
+    if len(setup.arms) < 2:
+        if parked_rad is not None:
+            raise ConfigError("--parked-joints is for a setup of several arms: where the others stood")
+        return None
+    from twin.model.arms import Arms
+
+    if parked_rad is None:
+        raise ConfigError(f"the setup has {len(setup.arms)} arms: calibrate the first ({setup.arm_names[0]}) with the "
+                          f"others parked and say where (--parked-joints, 6 per other arm), so that their field is "
+                          f"not taken for the Hall offset")
+    q = np.asarray(parked_rad, float).ravel()
+    if q.size != 6 * (len(setup.arms) - 1):
+        raise ConfigError(f"--parked-joints: 6 per other arm ({', '.join(setup.arm_names[1:])}), got {q.size}")
+    twins = Arms(setup).twins
+    return [None] + [twins[i].validate_joints(q[6 * (i - 1):6 * i]) for i in range(1, len(setup.arms))]
+
+
+def _take_off_parked(setup, cal, parked, q_first):
+    """The parked arms' field at the sensor (T, sensor frame), taken off the fit's offset; None on one arm."""
+    if parked is None:
+        return None
+    from calibration.arms import parked_field
+    from twin.model.arms import Arms
+
+    field = parked_field(Arms(setup), 0, [q_first, *parked[1:]])
+    for axis, value in zip("xyz", field):
+        cal.values[f"offset_{axis}_T"] -= float(value)
+    return field
 
 
 REGISTRATION_FORMAT = "magtwin.arm-registration"
