@@ -191,12 +191,15 @@ def test_one_arm_uniform_objective_never_strays_more_than_the_default(tmp_path):
 def test_the_arm_is_read_from_its_mjcf_and_is_the_ned2(arms):
     """The description every two-arm path reads (Twin.robot) is the MJCF's, and for the Ned2 the documented facts."""
     from twin.bench.magnet import PAYLOAD_KG
-    from twin.bench.ned2 import HOME, JOINTS, ROBOT_BODIES
+    from twin.bench.ned2 import ACCELERATION_LIMITS, HOME, JOINTS, ROBOT_BODIES, VELOCITY_LIMITS, WRIST_REACH_M
 
     for twin in arms.twins:
         r = twin.robot
         assert r.joints == JOINTS and r.bodies == ROBOT_BODIES and r.payload_kg == PAYLOAD_KG
+        assert r.wrist_reach_m == WRIST_REACH_M
         np.testing.assert_array_equal(r.home_rad, HOME)
+        np.testing.assert_array_equal(r.velocity_limits_rad_s, VELOCITY_LIMITS)
+        np.testing.assert_array_equal(r.acceleration_limits_rad_s2, ACCELERATION_LIMITS)
         np.testing.assert_array_equal(r.joint_range_rad, twin.joint_range)
 
 

@@ -119,6 +119,11 @@
   <custom>
     <!-- Niryo's rated payload at the tool flange (kg): what magtwin checks a tool and the magnets' pull against. -->
     <numeric name="payload_kg" data="0.3"/>
+    <!-- MoveIt's joint_limits.yaml for the real robot (docs/ned2.md section 3), rad/s and rad/s^2. -->
+    <numeric name="velocity_limits_rad_s" data="1.57 1.047 1.57 3.14 3.14 3.14"/>
+    <numeric name="acceleration_limits_rad_s2" data="2.0 0.8 2.0 3.0 3.0 3.0"/>
+    <!-- The farthest the joint-5 anchor (wrist centre) gets from the joint-2 anchor (docs/ned2.md). -->
+    <numeric name="wrist_reach_m" data="0.4586"/>
   </custom>
 
   <keyframe>

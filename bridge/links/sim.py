@@ -19,10 +19,10 @@ import time
 import numpy as np
 
 from bridge.links.robot import RobotError, RobotLink
-from twin.bench.ned2 import ACCELERATION_LIMITS, JOINTS, VELOCITY_LIMITS
 from twin.core.lazy import lazy_module
 from twin.model.assembly import build_model
 from twin.model.collision import CollisionChecker
+from twin.model.robot import RobotDescription
 from twin.planning.paths import time_parameterize
 
 mujoco = lazy_module("mujoco")
@@ -43,7 +43,8 @@ class SimRobot(RobotLink):
         self.checker = CollisionChecker(self.assembly)
         self._adr = self.assembly.joint_qpos
         self._dof = self.assembly.joint_dof
-        self._range = self.model.jnt_range[[self.model.joint(j).id for j in JOINTS]].copy()
+        self.robot = RobotDescription.from_model(self.model)  # its joints and limits, from its MJCF
+        self._range = self.model.jnt_range[[self.model.joint(j).id for j in self.robot.joints]].copy()
         self.time_scale = time_scale
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -82,8 +83,8 @@ class SimRobot(RobotLink):
         q = self._checked_target(q)
         if not (MIN_SPEED <= speed <= 1):  # NaN fails too; a speed of 1e-9 would be a move of years
             raise RobotError(f"speed must be in [{MIN_SPEED:g}, 1] of the maximum, got {speed!r}")
-        self._run(time_parameterize(np.stack([self.joints(), q]), VELOCITY_LIMITS * speed,
-                                    ACCELERATION_LIMITS * speed))
+        self._run(time_parameterize(np.stack([self.joints(), q]), self.robot.velocity_limits_rad_s * speed,
+                                    self.robot.acceleration_limits_rad_s2 * speed))
 
     def _checked_target(self, q) -> np.ndarray:
         q = np.asarray(q, float)

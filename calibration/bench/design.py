@@ -140,8 +140,6 @@ def design_trajectory(twin, n_poses: int | None = None, noise: NoiseModel = Nois
     DesignedTrajectory
         The stops with their targets, and each parameter's predicted standard error.
     """
-    from twin.bench.ned2 import HOME
-
     ik = PoseIK(twin)
     Q = candidate_poses(twin, ik)
     if len(Q) < 4:
@@ -153,7 +151,7 @@ def design_trajectory(twin, n_poses: int | None = None, noise: NoiseModel = Nois
     prior = np.array([BY_NAME[n].prior / BY_NAME[n].scale for n in names])
     reachable = identified_columns(J.reshape(-1, len(names)), prior)[0]
     chosen = _greedy(J, prior, n_poses, reachable)
-    order = _order(Q[chosen], np.asarray(q_start if q_start is not None else HOME, float))
+    order = _order(Q[chosen], np.asarray(q_start if q_start is not None else twin.robot.home_rad, float))
     Qc, Jc = Q[chosen][order], J[chosen][order].reshape(-1, len(names))
     ident = [names[i] for i in identified_columns(Jc, prior)[0]]
     sig, _ = standard_errors(Jc[:, [names.index(n) for n in ident]], 1.0)

@@ -39,7 +39,6 @@ from bridge.runs.run import Tolerances, checked_stop, stop_record
 from bridge.safety import SafetyGate
 from calibration.calfile import apply_calibration, load_calibration
 from calibration.nv.spin import nv_frame
-from twin.bench.ned2 import HOME
 from twin.bench.setup import Setup
 from twin.core.assets import magtwin_home
 from twin.core.errors import ConfigError, MagtwinError
@@ -352,7 +351,7 @@ class VectorMagnet:
         self._check_open("park")
         with self._lock:
             self._stop.clear()
-            self._move(HOME, "park")
+            self._move(self.twin.robot.home_rad, "park")
 
     def stop(self) -> None:
         """Stop the arm where it is, from any thread; a move in progress ends with ``MotionStopped``."""

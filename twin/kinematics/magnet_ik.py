@@ -27,10 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.bench.ned2 import JOINTS
 from twin.core.errors import MagtwinError
 from twin.core.lazy import lazy_module
 from twin.kinematics import native_ik
+from twin.model.robot import RobotDescription
 
 mujoco = lazy_module("mujoco")
 
@@ -80,8 +80,9 @@ class ArmGeometry:
                 model.body_pos[model.body(name).id] -= offset
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
-        ids = [model.joint(j).id for j in JOINTS]
-        base = model.body("base_link").id
+        robot = RobotDescription.from_model(model)
+        ids = [model.joint(j).id for j in robot.joints]
+        base = model.body(robot.bodies[0]).id
         R, t = data.xmat[base].reshape(3, 3).copy(), data.xpos[base].copy()
         anchor = (data.xanchor[ids] - t) @ R  # base frame
         axis = data.xaxis[ids] @ R

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.bench.ned2 import HOME, WRIST_REACH_M
 from twin.kinematics.magnet_ik import Branches, MagnetIK
 from twin.model.collision import CollisionChecker, CollisionReport
 from twin.model.twin import Twin
@@ -87,7 +86,7 @@ class PoseIK:
         self._range = twin.planning_range
         # Upper bound on the magnet's reach: wrist reach + the rigid wrist-to-magnet distance.
         g = self.analytic.g
-        self.reach_m = WRIST_REACH_M + float(np.hypot(g.axial + g.reach, g.offset)) + 1e-3
+        self.reach_m = twin.robot.wrist_reach_m + float(np.hypot(g.axial + g.reach, g.offset)) + 1e-3
         self._moment_tool = twin.setup.tool.polarization_direction  # magnet frame = tool axes
         self._roll_sense = self._joint6_sense()
         self._roll_moves = self.checker.moved_by(5)  # what joint 6 turns: the wrist's last body and the tool
@@ -174,11 +173,12 @@ class PoseIK:
         reach = np.linalg.norm(target_pos - self.twin.shoulder_pos)
         if reach > self.reach_m:
             return np.zeros((0, 6)), IKResult(
-                False, HOME.copy(), "out_of_reach", np.inf, np.inf,
+                False, self.twin.robot.home_rad.copy(), "out_of_reach", np.inf, np.inf,
                 detail=f"magnet centre {reach * 1e3:.0f} mm from the shoulder, reach {self.reach_m * 1e3:.0f} mm")
         Q = self.analytic.solve(target_pos, target_axis).q
         if len(Q) == 0:
-            return Q, IKResult(False, HOME.copy(), "out_of_reach", np.inf, np.inf, detail="no joint solution reaches it")
+            return Q, IKResult(False, self.twin.robot.home_rad.copy(), "out_of_reach", np.inf, np.inf,
+                               detail="no joint solution reaches it")
         return Q, None
 
     def solve(self, target_pos, target_axis, q_start=None, moment=None) -> IKResult:
@@ -188,7 +188,7 @@ class PoseIK:
         Q, failure = self._all_branches(target_pos, target_axis)
         if failure:
             return failure
-        ref = np.asarray(q_start if q_start is not None else HOME, float)
+        ref = np.asarray(q_start if q_start is not None else self.twin.robot.home_rad, float)
         Q = np.array([self._with_roll(q, q_start) for q in Q])
         if moment is not None:
             Q = self.with_moment(Q, moment)
@@ -225,7 +225,7 @@ class PoseIK:
         """The usable branch of ``c`` nearest ``q_start`` (or home), at q_start's roll where it is free."""
         if c.failure is not None:
             return c.failure
-        ref = np.asarray(q_start if q_start is not None else HOME, float)
+        ref = np.asarray(q_start if q_start is not None else self.twin.robot.home_rad, float)
         Q = np.array([self._with_roll(q, q_start) for q in c.q])
         order = np.argsort(np.max(np.abs(_angle_diff(Q, ref)), axis=1))
         for k, i in enumerate(order, start=1):

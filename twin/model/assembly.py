@@ -15,12 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.bench.magnet import TOOL_BODY, TOOL_PREFIX, ToolSpec
-from twin.bench.ned2 import JOINTS, ROBOT_BODIES
 from twin.bench.setup import Setup
 from twin.core.assets import asset, scene_path
 from twin.core.errors import AssetError
 from twin.core.lazy import lazy_module
 from twin.core.rotations import wxyz_from_matrix
+from twin.model.robot import RobotDescription, spec_arm
 
 mujoco = lazy_module("mujoco")
 
@@ -185,7 +185,8 @@ def _correct_arm(spec: mujoco.MjSpec, setup: Setup) -> None:
     angle plus its zero error, so joint values everywhere stay the arm's own."""
     if setup.arm.is_nominal:
         return
-    for name, zero in zip(JOINTS, setup.arm.joint_zero_rad):
+    joints, _ = spec_arm(spec)
+    for name, zero in zip(joints, setup.arm.joint_zero_rad):
         spec.joint(name).ref = -float(zero)
     for name, offset in setup.arm.body_offsets_m:
         body = spec.body(name)
@@ -231,7 +232,7 @@ def _set_margins(spec: mujoco.MjSpec, setup: Setup) -> None:
     """MuJoCo >= 3.9 detects contacts at distance < margin + gap and applies force below margin only. So the
     safety margin goes into gap on every robot and tool geom: collision checks see everything closer than it,
     while the simulated arm feels no force before real contact."""
-    for name in (*ROBOT_BODIES, TOOL_BODY):
+    for name in (*spec_arm(spec)[1], TOOL_BODY):
         for geom in _geoms_under(spec.body(name)):
             geom.margin, geom.gap = 0.0, setup.margin_m
     # MuJoCo 4.0.1's midphase (per-body bounding-volume trees) misses pairs that are within the gap but not
@@ -260,7 +261,8 @@ def build_model(setup: Setup | None = None, field_sensors: bool | None = None) -
     model = _compile(spec, setup)
     check_finite(model, setup.scene)
 
-    robot_bodies = {model.body(name).id for name in ROBOT_BODIES}
+    robot = RobotDescription.from_model(model)
+    robot_bodies = {model.body(name).id for name in robot.bodies}
     tool_body = model.body(TOOL_BODY).id
     robot_geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] in robot_bodies | {tool_body}])
     _check_margins(model, robot_geoms, setup.margin_m)
@@ -270,8 +272,8 @@ def build_model(setup: Setup | None = None, field_sensors: bool | None = None) -
     return Assembly(
         model=model,
         setup=setup,
-        joint_qpos=np.array([model.jnt_qposadr[model.joint(j).id] for j in JOINTS]),
-        joint_dof=np.array([model.jnt_dofadr[model.joint(j).id] for j in JOINTS]),
+        joint_qpos=np.array([model.jnt_qposadr[model.joint(j).id] for j in robot.joints]),
+        joint_dof=np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joints]),
         tool_site=model.site(TOOL_SITE).id,
         magnet_site=model.site(MAGNET_SITE).id,
         sensor_site=model.site(SENSOR_SITE).id,

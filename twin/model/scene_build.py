@@ -252,7 +252,6 @@ def check_holds(assembly, spec: SceneSpec) -> None:
 def write_views(scene_xml: Path, out_dir: Path) -> dict:
     """PNG views of the built scene (the arm at home) and a rerun recording of it; what could not be drawn is
     said in the result, not raised (a machine without OpenGL still builds scenes)."""
-    from twin.bench.ned2 import HOME
     from twin.bench.setup import Setup
     from twin.model.twin import Twin
 
@@ -266,7 +265,7 @@ def write_views(scene_xml: Path, out_dir: Path) -> dict:
 
     rec = Recorder(out_dir / "scene.rrd", application_id="magtwin-scene")
     rec.log_model(twin)
-    rec.log_frame(twin, np.array(HOME))
+    rec.log_frame(twin, np.array(twin.robot.home_rad))
     for png in out["png"]:
         rec.log_image(f"views/{Path(png).stem}", png)
     rec.close()
@@ -298,11 +297,9 @@ def _render_views(twin, folder: Path) -> list[str]:
     import matplotlib.image
     import mujoco
 
-    from twin.bench.ned2 import HOME
-
     model = twin.assembly.model
     data = mujoco.MjData(model)
-    data.qpos[twin.assembly.joint_qpos] = HOME  # the arm at home, holding its tool, as the recording shows it
+    data.qpos[twin.assembly.joint_qpos] = twin.robot.home_rad  # the arm at home, holding its tool, as the recording shows it
     mujoco.mj_forward(model, data)
     folder.mkdir(parents=True, exist_ok=True)
     cam = mujoco.MjvCamera()

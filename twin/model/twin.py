@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.bench.ned2 import JOINTS, PLANNING_LIMIT_MARGIN_RAD
+from twin.bench.ned2 import PLANNING_LIMIT_MARGIN_RAD
 from twin.bench.setup import Setup
 from twin.core.errors import ConfigError
 from twin.core.lazy import lazy_module
@@ -139,12 +139,11 @@ class Twin:
     def _check_sensor_in_reach(self) -> None:
         """ConfigError when the sensor is further from the shoulder than the magnet can reach plus the furthest
         working distance (MAX_DISTANCE_M): no field could ever be designed there."""
-        from twin.bench.ned2 import WRIST_REACH_M
         from twin.field.targets import MAX_DISTANCE_M
 
         wrist = self.data.xanchor[self.model.joint("joint_5").id]
         magnet = self.data.site_xpos[self.assembly.magnet_site]
-        limit = WRIST_REACH_M + float(np.linalg.norm(magnet - wrist)) + MAX_DISTANCE_M
+        limit = self.robot.wrist_reach_m + float(np.linalg.norm(magnet - wrist)) + MAX_DISTANCE_M
         far = float(np.linalg.norm(self.sensor_pos - self.shoulder_pos))
         if far > limit:
             raise ConfigError(f"the sensor is {far * 1e3:.0f} mm from the arm's shoulder, beyond the {limit * 1e3:.0f} "
@@ -165,7 +164,7 @@ class Twin:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
-        return JOINTS
+        return self.robot.joints
 
     @property
     def planning_range(self) -> np.ndarray:
@@ -176,7 +175,7 @@ class Twin:
     @property
     def joint_range(self) -> np.ndarray:
         """(6, 2) lower/upper limits, rad."""
-        ids = [self.model.joint(j).id for j in JOINTS]
+        ids = [self.model.joint(j).id for j in self.robot.joints]
         return self.model.jnt_range[ids].copy()
 
     def validate_joints(self, q) -> np.ndarray:
@@ -191,7 +190,7 @@ class Twin:
             j = idx[-1]
             value = q[tuple(idx)]
             shown = f"{np.degrees(value):.2f} deg" if abs(value) < 1e6 else f"{value:.3g} rad"
-            raise ConfigError(f"{JOINTS[j]} = {shown} is outside its range "
+            raise ConfigError(f"{self.robot.joints[j]} = {shown} is outside its range "
                               f"[{np.degrees(lo[j]):.2f}, {np.degrees(hi[j]):.2f}] deg")
         return q
 

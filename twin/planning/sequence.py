@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.bench.ned2 import ACCELERATION_LIMITS, HOME, PLAN_STEP_RAD, VELOCITY_LIMITS
+from twin.bench.ned2 import PLAN_STEP_RAD
 from twin.kinematics.pose_ik import PoseIK
 from twin.planning.paths import densify, first_collision, plan_path, time_parameterize
 from twin.planning.planners import DEFAULT_PLANNER
@@ -82,7 +82,7 @@ def _ordered(stops: list, order: str, q_home) -> list:
     return [reachable[i] for i in order] + [s for s in stops if s.q is None]
 
 
-def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: float | None = None, q_home=HOME,
+def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: float | None = None, q_home=None,
                   calibration: str | None = None, checker=None, progress=None, order: str = "given") -> Plan:
     """Chain collision-free motions through the stops that have joints, in order, into a plan.
 
@@ -96,8 +96,8 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
         The path planner.
     timeout_s : float, optional
         A wall-clock cap per motion's OMPL attempt (default none: ``plan_path``'s iteration budget, reproducible).
-    q_home : array_like, shape (6,)
-        Where the plan starts (rad).
+    q_home : array_like, shape (6,), optional
+        Where the plan starts (rad; default the robot's home keyframe, ``Twin.robot``).
     calibration : str, optional
         The calibration's id, recorded in the plan.
     checker : CollisionChecker, optional
@@ -114,10 +114,12 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
         Every stop that could be reached; the others in ``skipped`` with their reason (each path also passes the
         safety gate's own dense check).
     """
+    q_home = twin.robot.home_rad if q_home is None else q_home
     stops = _ordered(stops_from_scan(stops) if hasattr(stops, "points") else stops, order, q_home)
     checker = checker or PoseIK(twin).checker
     plan = Plan(setup=setup_fingerprint(twin, calibration), made_with=twin.setup.recipe or {},
-                limits={"velocity_rad_s": VELOCITY_LIMITS.tolist(), "acceleration_rad_s2": ACCELERATION_LIMITS.tolist()})
+                limits={"velocity_rad_s": twin.robot.velocity_limits_rad_s.tolist(),
+                        "acceleration_rad_s2": twin.robot.acceleration_limits_rad_s2.tolist()})
     q_home = np.asarray(q_home, float)
     plan.waypoints.append(Waypoint(0, "home", q_home, 0.0, twin.state(q_home).B_sensor))
     q_prev, t_prev = q_home, 0.0
@@ -129,7 +131,8 @@ def plan_sequence(twin, stops, *, planner: str = DEFAULT_PLANNER, timeout_s: flo
         if path is None:
             plan.skipped.append({"label": stop.label, "reason": f"motion: {reason}"})
             continue
-        times = t_prev + time_parameterize(path).times
+        times = t_prev + time_parameterize(path, twin.robot.velocity_limits_rad_s,
+                                           twin.robot.acceleration_limits_rad_s2).times
         index = len(plan.waypoints)
         plan.segments.append(Segment(index - 1, index, path, times))
         t_prev = float(times[-1])
