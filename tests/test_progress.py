@@ -99,3 +99,10 @@ def test_the_commands_that_take_seconds_report_a_stage_and_json_is_left_alone(tm
         assert (stage in err.getvalue()) is says, err.getvalue()
         if "--out" in argv:
             argv[argv.index("--out") + 1] += "_json"
+
+
+def test_the_command_line_in_process_leaves_the_progress_settings_as_it_found_them(quiet_restored, capsys):
+    from magtwin.cli import main
+
+    assert main(["info", "--json", "--quiet"]) == 0
+    assert Progress.quiet is False and Progress.silent is False

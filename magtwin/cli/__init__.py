@@ -39,6 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from twin.core.progress import Progress
 
+    before = Progress.quiet, Progress.silent  # restored after: a caller in the same process keeps its own
     Progress.quiet = bool(getattr(args, "quiet", False))
     Progress.silent = bool(getattr(args, "json", False))  # nothing beside the JSON but one-line errors
     from twin.model import web_viewer
@@ -51,6 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return status
     finally:
         web_viewer.stop_all()
+        Progress.quiet, Progress.silent = before
 
 
 def _run(args) -> int:

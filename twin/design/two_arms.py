@@ -52,7 +52,8 @@ class GradientGoal:
         d = np.asarray(self.direction_sensor, float)
         if not (math.isfinite(self.T_per_m) and d.shape == (3,) and np.all(np.isfinite(d)) and np.linalg.norm(d) > 0):
             raise ConfigError(f"a gradient goal needs a finite gradient and a direction of 3 finite components, not "
-                              f"all zero; got {self.T_per_m} T/m along {self.direction_sensor}")
+                              f"all zero (--gradient-direction X Y Z, sensor frame); got {self.T_per_m:g} mT/mm along "
+                              f"{np.asarray(self.direction_sensor, float).ravel().tolist()}")
         object.__setattr__(self, "direction_sensor", d / np.linalg.norm(d))
 
 
