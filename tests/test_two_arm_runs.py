@@ -148,7 +148,7 @@ def test_two_emulated_ned2_run_the_plan_and_never_come_within_the_margin(arms, p
     plan_path = plan.save(tmp_path / "plan.json")
     tcp_a, state_a, tcp_b, state_b = free_ports(4)
     emulators = [subprocess.Popen([*MAGTWIN, "emulate", "ned2", "--setup", str(TWO_ARMS), "--arm", arm, "--port",
-                                   str(tcp), "--state-port", str(state), "--rosbridge-port", "0", "--time-scale", "1"],
+                                   str(tcp), "--state-port", str(state), "--rosbridge-port", "0", "--time-scale", "0.25"],
                                   stdout=subprocess.PIPE, text=True)
                  for arm, tcp, state in (("a", tcp_a, state_a), ("b", tcp_b, state_b))]
     link = tmp_path / "hall-tty"
@@ -165,7 +165,7 @@ def test_two_emulated_ned2_run_the_plan_and_never_come_within_the_margin(arms, p
                 samples.append([read_state("127.0.0.1", p)["joints"] for p in (state_a, state_b)])
             except OSError:
                 pass
-            time.sleep(0.02)
+            time.sleep(0.005)
 
     try:
         for e in emulators:
