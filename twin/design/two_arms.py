@@ -24,8 +24,8 @@ import numpy as np
 
 from twin.bench.magnet import MU0
 from twin.core.errors import ConfigError
-from twin.core.rotations import angle_between, fibonacci_sphere, frames_with_x
-from twin.design.base import AMPLITUDE_TOL_T, ANGLE_TOL_RAD
+from twin.core.rotations import fibonacci_sphere, frames_with_x
+from twin.design.base import AMPLITUDE_TOL_T, ANGLE_TOL_RAD, FieldMatch, similarity
 from twin.field.forces import G_M_S2
 from twin.field.gradient import dipole_gradient
 from twin.field.placements import RESIDUAL_TOL_T, dipole_placements, field_placements
@@ -75,7 +75,7 @@ class ArmPlacements:
 
 
 @dataclass
-class TwoArmDesign:
+class TwoArmDesign(FieldMatch):
     """A design for two arms: both configurations, the field they make, its spread, and why not when not ok."""
 
     ok: bool
@@ -90,17 +90,7 @@ class TwoArmDesign:
     method: str = "two-arm"
 
     @property
-    def angle_error_rad(self) -> float:
-        return float(angle_between(self.B_achieved, self.B_target)) if self.ok else math.nan
-
-    @property
-    def amplitude_error_T(self) -> float:
-        return float(abs(np.linalg.norm(self.B_achieved) - np.linalg.norm(self.B_target))) if self.ok else math.nan
-
-    @property
     def similarity(self) -> float:
-        from twin.design.base import similarity
-
         return similarity(self.B_achieved, self.B_target) if self.ok else 0.0
 
     @property

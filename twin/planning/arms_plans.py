@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -31,10 +30,16 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, StrictStr, ValidationError
 
-from twin._version import __version__
 from twin.core.io import write_json
 from twin.core.textfiles import read_text
-from twin.planning.plans import MAX_FILE_BYTES, PlanError, describe_validation_error, refuse_constant, setup_fingerprint
+from twin.planning.plans import (
+    MAX_FILE_BYTES,
+    PlanError,
+    describe_validation_error,
+    plan_envelope,
+    read_plan_json,
+    setup_fingerprint,
+)
 
 FORMAT = "magtwin.arms-plan"
 VERSION = 1
@@ -132,11 +137,8 @@ class ArmsPlan:
         return max(len(self.waypoints) - 1, 0)
 
     def to_json(self) -> dict:
-        body = json.loads(json.dumps({"arm_names": self.arm_names, "setup": self.setup,
-                                      "waypoints": [w.to_json() for w in self.waypoints]}))
-        return {"format": FORMAT, "version": VERSION, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "magtwin_version": __version__, "content_sha256": arms_digest(body), "comment": self.comment,
-                **body, "skipped": self.skipped, "made_with": json.loads(json.dumps(self.made_with))}
+        body = {"arm_names": self.arm_names, "setup": self.setup, "waypoints": [w.to_json() for w in self.waypoints]}
+        return plan_envelope(FORMAT, VERSION, body, arms_digest, self)
 
     @property
     def content_sha256(self) -> str:
@@ -169,12 +171,7 @@ class ArmsPlan:
 
     @classmethod
     def load(cls, path: Path | str) -> "ArmsPlan":
-        text = read_text(path, "plan file", max_bytes=MAX_FILE_BYTES, error=PlanError)
-        try:
-            data = json.loads(text, parse_constant=refuse_constant)
-        except (ValueError, RecursionError) as err:
-            raise PlanError(f"plan file {path} is not valid JSON ({err})") from None
-        return cls.from_json(data, str(path))
+        return cls.from_json(read_plan_json(path), str(path))
 
 
 def is_arms_plan(path: Path | str) -> bool:

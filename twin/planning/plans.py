@@ -233,10 +233,7 @@ class Plan:
     def to_json(self) -> dict:
         body = {"setup": self.setup, "limits": self.limits, "waypoints": [w.to_json() for w in self.waypoints],
                 "segments": [s.to_json() for s in self.segments]}
-        body = json.loads(json.dumps(body))  # plain JSON types, so the digest is what a reader recomputes
-        return {"format": FORMAT, "version": VERSION, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "magtwin_version": __version__, "content_sha256": content_digest(body), "comment": self.comment,
-                **body, "skipped": self.skipped, "made_with": json.loads(json.dumps(self.made_with))}
+        return plan_envelope(FORMAT, VERSION, body, content_digest, self)
 
     @property
     def content_sha256(self) -> str:
@@ -274,17 +271,31 @@ class Plan:
 
     @classmethod
     def load(cls, path: Path | str) -> "Plan":
-        path = Path(path)
-        text = read_text(path, "plan file", max_bytes=MAX_FILE_BYTES, error=PlanError)
-        try:
-            data = json.loads(text, parse_constant=refuse_constant)
-        except json.JSONDecodeError as err:
-            raise PlanError(f"plan file {path} is not valid JSON ({err})") from None
-        except ValueError as err:
-            raise PlanError(f"plan file {path}: {err}") from None
-        except RecursionError:
-            raise PlanError(f"plan file {path} is nested too deeply to be a plan") from None
-        return cls.from_json(data, str(path))
+        return cls.from_json(read_plan_json(path), str(path))
+
+
+def plan_envelope(format_: str, version: int, body: dict, digest, plan) -> dict:
+    """A plan file's JSON: ``body`` (what it does, as plain JSON types so that the digest is what a reader
+    recomputes) in the envelope every plan format shares (format, version, time, digest, comment, skipped,
+    made_with); ``digest`` the format's own function of the body."""
+    body = json.loads(json.dumps(body))
+    return {"format": format_, "version": version, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "magtwin_version": __version__, "content_sha256": digest(body), "comment": plan.comment,
+            **body, "skipped": plan.skipped, "made_with": json.loads(json.dumps(plan.made_with))}
+
+
+def read_plan_json(path: Path | str):
+    """A plan file's parsed JSON, or PlanError in one line (unreadable, too large, not JSON, a NaN, too deep)."""
+    path = Path(path)
+    text = read_text(path, "plan file", max_bytes=MAX_FILE_BYTES, error=PlanError)
+    try:
+        return json.loads(text, parse_constant=refuse_constant)
+    except json.JSONDecodeError as err:
+        raise PlanError(f"plan file {path} is not valid JSON ({err})") from None
+    except ValueError as err:
+        raise PlanError(f"plan file {path}: {err}") from None
+    except RecursionError:
+        raise PlanError(f"plan file {path} is nested too deeply to be a plan") from None
 
 
 def load_plan(path: Path | str) -> Plan:
