@@ -54,6 +54,7 @@ def start_magtwin(args: Sequence[str], ready: str, env: dict | None = None) -> s
     finally:
         timer.cancel()
     threading.Thread(target=proc.stdout.read, daemon=True).start()
+    proc.printed = printed  # what it said up to its ready line
     return proc
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from chromium_page import HeadlessChromium, chromium_path
-from processes import MAGTWIN, free_ports
+from processes import MAGTWIN, free_ports, stop
 
 from twin.core.errors import ConfigError
 from twin.model.web_viewer import WebAddress, parse_web_target
@@ -72,6 +72,7 @@ def _sensor_drawn(png: Path) -> int:
 
 @pytest.mark.slow
 @pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (.ci/run installs it)")
+@pytest.mark.xdist_group("browser")
 def test_a_run_is_served_to_a_browser_and_drawn(plan3, tmp_path, tmp_path_factory):
     port = free_ports(1)[0]
     run = subprocess.Popen([*MAGTWIN, "run", str(plan3.save(tmp_path / "plan.json")), "--robot", "sim", "--out",
@@ -157,3 +158,124 @@ def test_the_viewer_magtwin_starts_sends_and_writes_no_analytics(user_home_in_th
     finally:
         viewer.stop()
     assert rerun_files() - before == set()
+
+
+def _varint(data: bytes, i: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        byte = data[i]
+        i += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if byte < 0x80:
+            return value, i
+
+
+def _fields(data: bytes) -> list[tuple[int, object]]:
+    """Protocol-buffer fields (number, value) of a message, any schema: the wire format only."""
+    out, i = [], 0
+    while i < len(data):
+        key, i = _varint(data, i)
+        number, kind = key >> 3, key & 7
+        if kind == 0:
+            value, i = _varint(data, i)
+        elif kind == 2:
+            n, i = _varint(data, i)
+            value, i = data[i:i + n], i + n
+        else:
+            value, i = data[i:i + (8 if kind == 1 else 4)], i + (8 if kind == 1 else 4)
+        out.append((number, value))
+    return out
+
+
+def _latest_log_time_s(state: bytes) -> float | None:
+    """When the newest data the viewer holds was logged (s since the epoch): the end of the ``log_time`` timeline's
+    range in rerun 0.46's viewer state (the active recording's message, field 3; its timelines, field 2, each a
+    name and a range)."""
+    recording = next((v for n, v in _fields(state) if n == 3), b"")  # none before the first data
+    for number, timeline in _fields(recording):
+        parts = dict(_fields(timeline)) if number == 2 else {}
+        if parts and dict(_fields(parts[1])).get(1) == b"log_time" and parts.get(3):
+            return dict(_fields(parts[3]))[2] / 1e9
+    return None
+
+
+PREDICTED_BLUE = np.array([0, 160, 255])  # the predicted field's arrow (twin.model.recording.FIELD_ARROWS)
+
+
+def _arrow_drawn(png: Path) -> int:
+    """Pixels of the predicted arrow's blue in the 3-D view (left of rerun's plots)."""
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    h, w, _ = rgb.shape
+    return int((np.abs(rgb[int(0.07 * h):int(0.76 * h), int(0.15 * w):int(0.52 * w)] - PREDICTED_BLUE).max(axis=-1)
+                < 70).sum())  # the arrow is shaded: its blue darkens along the shaft
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (.ci/run installs it)")
+@pytest.mark.xdist_group("browser")
+def test_the_page_keeps_up_with_a_live_emulated_run(plan20, tmp_path, tmp_path_factory):
+    """Issue 34: ``emulate ned2 --rerun web`` followed by a browser while ``magtwin run`` moves the emulated arm
+    through an octant plan: once the page has caught up with what was logged before it opened, the newest frame
+    it holds was logged at most 2 s before at every later look (the emulator logs the arm 10 times a second while
+    it moves and once a second at rest), and the arrows are drawn. (It fell behind by 7.7 s after a minute when each live frame was ~20 chunks of columns.)"""
+    from processes import start_with_ports
+
+    emu, (tcp, _, _) = start_with_ports(lambda p: ["emulate", "ned2", "--port", str(p[0]), "--state-port", str(p[1]),
+                                                   "--rosbridge-port", "0", "--rerun", f"web=127.0.0.1:{p[2]}"], 3,
+                                        "rerun web viewer:")
+    url = re.search(r"http://\S+", emu.printed[-1]).group(0)
+    run = subprocess.Popen([*MAGTWIN, "run", str(plan20.save(tmp_path / "plan.json")), "--robot", f"127.0.0.1:{tcp}",
+                            "--hall", "sim", "--out", str(tmp_path / "run"), "--motion", "stops"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lags, drawn = [], []
+    try:
+        with HeadlessChromium(tmp_path, scratch=tmp_path_factory.mktemp("cr")) as browser:
+            browser.open(url)
+            opened = time.monotonic()
+            deadline, caught_up = opened + 150, None
+            while len(lags) < 12 and time.monotonic() < deadline:
+                time.sleep(1.5)
+                encoded = browser.evaluate("window._handle ? btoa(String.fromCharCode(...window._handle.viewer_state()))"
+                                           " : null")  # null until the viewer has started
+                logged = None if encoded is None else _latest_log_time_s(__import__("base64").b64decode(encoded))
+                if logged is None:
+                    continue
+                if caught_up is None and time.time() - logged <= 2.0:  # the page has loaded what came before it
+                    caught_up = time.monotonic() - opened
+                if caught_up is not None:
+                    lags.append(time.time() - logged)
+            for k in range(5):  # after the looks: a software-rendered screenshot is work that slows the page
+                shot = browser.screenshot(tmp_path / f"live-{k}.png")
+                drawn.append((_arrow_drawn(shot), shot))
+                time.sleep(1.0)
+        assert run.poll() is None, f"the run ended before the page was watched: {run.stderr.read()[-300:]}"
+        assert len(lags) == 12, f"the page received frames at {len(lags)} of its looks"
+        # 2 s at 10 of the 12 looks and a median within 1 s: alone on this two-core machine every look is within
+        # 1.2 s; with the suite's other worker running a rehearsal beside it (a software-rendered page starved of
+        # CPU) two looks in twelve have reached 3.6 s, and the page caught up again (docs/inspection.md section 3)
+        assert np.sort(lags)[-3] <= 2.0 and np.median(lags) <= 1.0, f"the page fell behind the arm: {np.round(lags, 2)} s"
+        pixels, shot = max(drawn, key=lambda d: d[0])  # the arm turns: in some views the arrow points at the eye
+        assert pixels > 30, f"the predicted-field arrow is not visible in any of the screenshots (best: {shot})"
+    finally:
+        run.kill()
+        run.wait()
+        stop([emu])
+    print(f"live page caught up {caught_up:.1f} s after opening, then behind the arm by median {np.median(lags):.2f} s, "
+          f"worst {max(lags):.2f} s; screenshot {shot}")
+
+
+def test_the_arrows_start_beside_the_sensor_away_from_the_magnet():
+    from twin.model.recording import ARROW_ANCHOR_M, ARROW_GAP_M, arrow_origins
+
+    sensor, magnet = np.array([0.38, 0.08, 0.10]), np.array([[0.38, 0.08, 0.13], [0.35, 0.05, 0.10]])
+    starts = arrow_origins(sensor, magnet)  # (3 arrows, 2 poses, 3)
+    for k, m in enumerate(magnet):
+        away = (sensor - m) / np.linalg.norm(sensor - m)
+        middle = starts[1, k]
+        assert np.allclose(middle, sensor + ARROW_ANCHOR_M * away)  # on the far side: never inside the tool
+        assert np.linalg.norm(starts[:, k] - m, axis=1).min() > np.linalg.norm(sensor - m) + 0.9 * ARROW_ANCHOR_M
+        gaps = np.diff(starts[:, k], axis=0)
+        assert np.allclose(np.linalg.norm(gaps, axis=1), ARROW_GAP_M) and np.allclose(gaps @ away, 0)

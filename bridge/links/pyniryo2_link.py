@@ -20,6 +20,8 @@ CALL_TIMEOUT_S = 15.0
 
 class PyNiryo2Link(RobotLink):
     name = "pyniryo2"
+    reads_while_moving = True  # joints from the /joint_states subscription, a move is an action goal
+    stops_mid_move = True  # stop_move cancels the goal
 
     def __init__(self, host: str = "127.0.0.1", port: int = 9090, call_timeout_s: float = CALL_TIMEOUT_S):
         self.host, self.port, self.call_timeout_s = host, port, call_timeout_s

@@ -53,6 +53,10 @@ class RobotLink(ABC):
     def close(self) -> None: ...
 
     supports_trajectories = False  # True where execute_trajectory follows a timed trajectory as one motion
+    # True where joints() may be called from another thread while a move blocks (the sim's lock, pyniryo2's topic);
+    # pyniryo's one socket answers one call at a time (``bridge.links.shared.SharedLink`` serialises them)
+    reads_while_moving = False
+    stops_mid_move = False  # True where stop() cuts a move short (pyniryo 1.2 has no stop: the move finishes)
 
     def execute_trajectory(self, trajectory, speed: float = 1.0) -> None:
         """Follow a validated, timed trajectory as one motion (backends that can; the bridge asks

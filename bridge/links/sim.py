@@ -98,6 +98,8 @@ class SimRobot(RobotLink):
         return q
 
     supports_trajectories = True
+    reads_while_moving = True
+    stops_mid_move = True
 
     def execute_trajectory(self, trajectory, speed: float = 1.0) -> None:
         """Follow a timed trajectory (``duration_s``, ``sample(t)``; ``twin.planning.smoothing``) as one motion,

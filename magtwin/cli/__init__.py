@@ -18,14 +18,14 @@ EXIT_INTERNAL = 1
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from magtwin.cli import bridge, calibration, place, rehearse, sweep, twin
+    from magtwin.cli import bridge, calibration, console, place, rehearse, sweep, twin
     from twin._version import __version__
 
     parser = Parser(prog="magtwin", description="Digital twin and hardware bridge for robotic vector-field "
                                                 "alignment of spin-based quantum sensors.")
     parser.add_argument("--version", action="version", version=f"magtwin {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for module in (twin, place, sweep, calibration, bridge, rehearse):
+    for module in (twin, place, sweep, calibration, bridge, rehearse, console):
         module.add_commands(sub)
     return parser
 

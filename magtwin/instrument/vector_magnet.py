@@ -336,10 +336,23 @@ class VectorMagnet:
             raise ConfigError(f"get_field(hall_samples) takes a whole number of samples 1..{MAX_HALL_SAMPLES}, got "
                               f"{hall_samples!r:.40}")
         with self._lock:
-            self._q = self.robot.joints()
-            reading = self.hall.read(hall_samples) if self.hall is not None else None
-        return FieldReading(self._q.copy(), self.twin.state(self._q).B_sensor,
-                            None if reading is None else reading.B_T)
+            return self._read(hall_samples)
+
+    def _read(self, hall_samples: int) -> FieldReading:
+        self._q = self.robot.joints()
+        reading = self.hall.read(hall_samples) if self.hall is not None else None
+        return FieldReading(self._q.copy(), self.twin.state(self._q).B_sensor, None if reading is None else reading.B_T)
+
+    def read_if_idle(self, hall_samples: int = 4) -> FieldReading | None:
+        """``get_field(hall_samples)`` when no request holds the arm, else None at once (a display polls this;
+        it never waits behind a move)."""
+        self._check_open("read_if_idle")
+        if not self._lock.acquire(blocking=False):
+            return None
+        try:
+            return self._read(hall_samples)
+        finally:
+            self._lock.release()
 
     def joints(self) -> np.ndarray:
         """The arm's measured configuration (rad) after the last move."""

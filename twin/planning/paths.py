@@ -297,7 +297,7 @@ def _worker(conn, setup) -> None:
     from twin.model.twin import Twin
 
     twin = Twin(setup)
-    checker = CollisionChecker(twin.assembly)
+    checker = CollisionChecker(twin.assembly, sag=twin.sag)  # the links where gravity puts them, as the gate checks
     while True:
         msg = conn.recv()
         if msg is None:
