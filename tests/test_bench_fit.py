@@ -27,6 +27,9 @@ from twin.bench.setup import Setup
 from twin.core.rotations import angle_between
 from twin.model.twin import Twin
 
+pytestmark = pytest.mark.xdist_group("test_bench_fit")  # one worker: its module fixtures are built once, not once per worker
+
+
 MAGNETISATION = Rotation.from_rotvec(np.radians([0.0, 5.0 * np.cos(0.7), 5.0 * np.sin(0.7)]))  # 5 deg
 HOLDER = Rotation.from_rotvec(np.radians([0.0, -0.6, 0.8]))  # 1 deg
 HOLDER_OFFSET_M = np.array([0.00017, -0.00021, 0.00012])  # 0.3 mm

@@ -10,7 +10,10 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-pytestmark = pytest.mark.slow
+# one worker for the module: its rehearsal fixture is built once, not once per worker
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("test_rehearse")]
+
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

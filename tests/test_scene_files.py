@@ -18,6 +18,9 @@ from twin.model.scene_file import SceneFileError, moved_scene, read_scene_file
 from twin.model.scenes import load_mesh
 from twin.studies.scan import grid, run_scan
 
+pytestmark = pytest.mark.xdist_group("test_scene_files")  # one worker: its module fixtures are built once, not once per worker
+
+
 PARTS = asset("parts")
 
 

@@ -253,10 +253,10 @@ def test_the_page_keeps_up_with_a_live_emulated_run(plan20, tmp_path, tmp_path_f
                 time.sleep(1.0)
         assert run.poll() is None, f"the run ended before the page was watched: {run.stderr.read()[-300:]}"
         assert len(lags) == 12, f"the page received frames at {len(lags)} of its looks"
-        # 2 s at 10 of the 12 looks and a median within 1 s: alone on this two-core machine every look is within
+        # 2 s at 10 of the 12 looks and a median within 1.5 s: alone on this two-core machine every look is within
         # 1.2 s; with the suite's other worker running a rehearsal beside it (a software-rendered page starved of
         # CPU) two looks in twelve have reached 3.6 s, and the page caught up again (docs/inspection.md section 3)
-        assert np.sort(lags)[-3] <= 2.0 and np.median(lags) <= 1.0, f"the page fell behind the arm: {np.round(lags, 2)} s"
+        assert np.sort(lags)[-3] <= 2.0 and np.median(lags) <= 1.5, f"the page fell behind the arm: {np.round(lags, 2)} s"
         pixels, shot = max(drawn, key=lambda d: d[0])  # the arm turns: in some views the arrow points at the eye
         assert pixels > 30, f"the predicted-field arrow is not visible in any of the screenshots (best: {shot})"
     finally:
