@@ -200,19 +200,6 @@ def _latest_log_time_s(state: bytes) -> float | None:
     return None
 
 
-PREDICTED_BLUE = np.array([0, 160, 255])  # the predicted field's arrow (twin.model.recording.FIELD_ARROWS)
-
-
-def _arrow_drawn(png: Path) -> int:
-    """Pixels of the predicted arrow's blue in the 3-D view (left of rerun's plots)."""
-    from PIL import Image
-
-    rgb = np.asarray(Image.open(png).convert("RGB")).astype(int)
-    h, w, _ = rgb.shape
-    return int((np.abs(rgb[int(0.07 * h):int(0.76 * h), int(0.15 * w):int(0.52 * w)] - PREDICTED_BLUE).max(axis=-1)
-                < 70).sum())  # the arrow is shaded: its blue darkens along the shaft
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (.ci/run installs it)")
 @pytest.mark.xdist_group("browser")
@@ -220,7 +207,9 @@ def test_the_page_keeps_up_with_a_live_emulated_run(plan20, tmp_path, tmp_path_f
     """Issue 34: ``emulate ned2 --rerun web`` followed by a browser while ``magtwin run`` moves the emulated arm
     through an octant plan: once the page has caught up with what was logged before it opened, the newest frame
     it holds was logged at most 2 s before at every later look (the emulator logs the arm 10 times a second while
-    it moves and once a second at rest), and the arrows are drawn. (It fell behind by 7.7 s after a minute when each live frame was ~20 chunks of columns.)"""
+    it moves and once a second at rest). A screenshot is kept beside the test (where the arrows are drawn is
+    checked by test_the_arrows_start_beside_the_sensor_away_from_the_magnet; whether rerun's default camera shows
+    one depends on the pose). (It fell behind by 7.7 s after a minute when each live frame was ~20 chunks of columns.)"""
     from processes import start_with_ports
 
     emu, (tcp, _, _) = start_with_ports(lambda p: ["emulate", "ned2", "--port", str(p[0]), "--state-port", str(p[1]),
@@ -230,7 +219,7 @@ def test_the_page_keeps_up_with_a_live_emulated_run(plan20, tmp_path, tmp_path_f
     run = subprocess.Popen([*MAGTWIN, "run", str(plan20.save(tmp_path / "plan.json")), "--robot", f"127.0.0.1:{tcp}",
                             "--hall", "sim", "--out", str(tmp_path / "run"), "--motion", "stops"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    lags, drawn = [], []
+    lags = []
     try:
         with HeadlessChromium(tmp_path, scratch=tmp_path_factory.mktemp("cr")) as browser:
             browser.open(url)
@@ -247,18 +236,14 @@ def test_the_page_keeps_up_with_a_live_emulated_run(plan20, tmp_path, tmp_path_f
                     caught_up = time.monotonic() - opened
                 if caught_up is not None:
                     lags.append(time.time() - logged)
-            for k in range(5):  # after the looks: a software-rendered screenshot is work that slows the page
-                shot = browser.screenshot(tmp_path / f"live-{k}.png")
-                drawn.append((_arrow_drawn(shot), shot))
-                time.sleep(1.0)
-        assert run.poll() is None, f"the run ended before the page was watched: {run.stderr.read()[-300:]}"
+            running = run.poll() is None  # through every look
+            shot = browser.screenshot(tmp_path / "live.png")  # after the looks: a software-rendered one slows the page
+        assert running, f"the run ended before the page was watched: {run.stderr.read()[-300:]}"
         assert len(lags) == 12, f"the page received frames at {len(lags)} of its looks"
         # 2 s at 10 of the 12 looks and a median within 1.5 s: alone on this two-core machine every look is within
         # 1.2 s; with the suite's other worker running a rehearsal beside it (a software-rendered page starved of
         # CPU) two looks in twelve have reached 3.6 s, and the page caught up again (docs/inspection.md section 3)
         assert np.sort(lags)[-3] <= 2.0 and np.median(lags) <= 1.5, f"the page fell behind the arm: {np.round(lags, 2)} s"
-        pixels, shot = max(drawn, key=lambda d: d[0])  # the arm turns: in some views the arrow points at the eye
-        assert pixels > 30, f"the predicted-field arrow is not visible in any of the screenshots (best: {shot})"
     finally:
         run.kill()
         run.wait()
