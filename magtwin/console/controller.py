@@ -85,7 +85,12 @@ class Console:
             raise
         self.calibration = calibration
         if nv_axis is not None:
-            self.magnet.set_nv_axis(nv_axis)
+            try:
+                self.magnet.set_nv_axis(nv_axis)
+            except BaseException:  # a refused axis: one line, and the log and links closed, not left open
+                self.magnet.close()
+                self.link.close()
+                raise
         self.view = Twin(self.magnet.setup)  # the watcher's own: the instrument's twin is busy during a move
         self._poses = BodyPoses(self.view)
         self.scene = scene_description(self.view)
